@@ -13,6 +13,7 @@ from typing import Literal
 
 import torch
 
+from shapehandles import fused_losses
 from shapehandles.handles import HandleType
 from shapehandles.kernels.similarity import pairwise_l2, pairwise_similarity
 
@@ -71,6 +72,30 @@ def coverage(dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Ten
     sd, w = coverage_weights(dist, existence)
     per_target = (sd * w).sum(dim=2)
     return (per_target * m).sum(dim=1).mean()
+
+
+def reconstruction_terms(
+    pred: torch.Tensor,
+    existence: torch.Tensor,
+    target: torch.Tensor,
+    handle_type: HandleType,
+    probes: torch.Tensor,
+    target_mask: torch.Tensor | None = None,
+    kind: Similarity = "field",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Precision and coverage ``(P, C)`` (eq. 3, 4) between generated ``(B, K, D)`` and target
+    ``(B, M, D)`` handle parameters, ``D`` the similarity ``kind``.
+
+    On the CPU this runs the fused kernels of :mod:`shapehandles.fused_losses` (same values
+    and gradients as the tensor functions above, several times faster); elsewhere, or for
+    inputs they do not take, the tensor functions.
+    """
+    if kind == "field" and fused_losses.field_applies(handle_type, pred, existence, target, probes, target_mask):
+        return fused_losses.field_terms(handle_type, pred, existence, target, probes, target_mask)
+    dist = pairwise(pred, target, handle_type, probes, kind)
+    if fused_losses.set_applies(dist, existence, target_mask):
+        return fused_losses.set_terms(dist, existence, target_mask)
+    return precision(dist, existence, target_mask), coverage(dist, existence, target_mask)
 
 
 def reconstruction(dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Tensor | None = None) -> torch.Tensor:

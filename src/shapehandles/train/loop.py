@@ -128,11 +128,10 @@ class Trainer:
             shape = (x.shape[0], cfg.latent_dim)
             noise = torch.randn(shape, generator=noise_gen, device=self.device) * cfg.vae_c**0.5
         z, params, existence = net(x, mask, noise)
-        dist = losses.pairwise(params, batch["params"], self.handle_type, self.probes, cfg.similarity)
-        terms = {
-            "coverage": losses.coverage(dist, existence, batch["mask"]),
-            "precision": losses.precision(dist, existence, batch["mask"]),
-        }
+        p, c = losses.reconstruction_terms(
+            params, existence, batch["params"], self.handle_type, self.probes, batch["mask"], cfg.similarity
+        )
+        terms = {"coverage": c, "precision": p}
         if cfg.kind == "vae":
             terms["regulariser"] = losses.vae_regulariser(z, cfg.vae_c, generator=noise_gen)
         return terms
