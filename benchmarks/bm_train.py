@@ -44,8 +44,9 @@ def prepare(root: Path, shapes: int) -> Path:
     return out
 
 
-def time_training(name: str, data: Path, run_dir: Path, iterations: int) -> dict:
-    cfg = preset(name, data=data, out=run_dir, iterations=iterations, checkpoint_every=10**9, split="all")
+def time_training(name: str, data: Path, run_dir: Path, iterations: int, fused_loss: bool = False) -> dict:
+    cfg = preset(name, data=data, out=run_dir, iterations=iterations, checkpoint_every=10**9, split="all",
+                 fused_loss=fused_loss)
     t = Trainer(cfg, open_dataset(cfg.data, cfg.split, cfg.handle_type), progress=False)
     rates, cpu = [], []
     for si in range(2):
@@ -76,6 +77,7 @@ def main() -> None:
     ap.add_argument("--shapes", type=int, default=64, help="procedural shapes in the dataset")
     ap.add_argument("--repeats", type=int, default=20, help="inference repeats (median)")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--fused-loss", action="store_true", help="train with --fused-loss (writes train_fused.md)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -84,7 +86,7 @@ def main() -> None:
     # warm-up: first-use imports (the optimizer pulls in torch._dynamo, matplotlib) are not throughput
     time_training("cuboid-ae", data, root / "warm", 2)
     load1 = os.getloadavg()[0]
-    rows = [time_training(n, data, root / n, args.iterations) for n in ("cuboid-parse", "cuboid-ae")]
+    rows = [time_training(n, data, root / n, args.iterations, args.fused_loss) for n in ("cuboid-parse", "cuboid-ae")]
     parser, ae = load_checkpoint(root / "cuboid-parse"), load_checkpoint(root / "cuboid-ae")
     shape = sorted((data / "shapes").glob("*.json"))[0]
     pts = np.load(shape.with_name(shape.name[: -len(".json")] + ".points.npy"))
@@ -98,7 +100,7 @@ def main() -> None:
         "# Training throughput and inference latency (CPU)",
         "",
         f"Command: `.venv/bin/python benchmarks/bm_train.py --iterations {args.iterations} --shapes {args.shapes}"
-        + (f" --threads {args.threads}`" if args.threads else "`"),
+        + (f" --threads {args.threads}" if args.threads else "") + (" --fused-loss`" if args.fused_loss else "`"),
         "",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
         f"{torch.get_num_threads()} threads, no GPU used; load average {load1:.1f} -> {load2:.1f} during the run "
@@ -126,7 +128,7 @@ def main() -> None:
         "",
     ]
     text = "\n".join(lines)
-    atomic.write_text(RESULTS, text)
+    atomic.write_text(RESULTS.with_name("train_fused.md") if args.fused_loss else RESULTS, text)
     print(text)
 
 

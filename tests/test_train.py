@@ -196,3 +196,14 @@ def test_spheremesh_parse_trains_on_sphere_triangles(tmp_path):
               progress=False)
     log = rows(out)
     assert len(log) == 6 and all(r["coverage"] > 0 for r in log)
+
+
+def test_fused_loss_option_trains_like_the_tensor_path(data, tmp_path):
+    """--fused-loss swaps the loss implementation only: the first logged terms agree."""
+    first = []
+    for fused in (False, True):
+        out = run(preset("cuboid-ae", data=data, out=tmp_path / f"f{fused}", fused_loss=fused,
+                         **{**TINY, "iterations": 3, "log_every": 1}), progress=False)
+        first.append(rows(out)[0])
+    for key in ("coverage", "precision", "loss"):
+        assert abs(first[0][key] - first[1][key]) <= 1e-4 * max(1.0, abs(first[0][key])), (key, first)

@@ -9,9 +9,11 @@ field). In eager PyTorch the same computation is ~150 small ops (rotation, field
 sort, gather, cumprod, masked min) whose overhead is several milliseconds per batch.
 
 The tensor implementations in :mod:`shapehandles.losses` and :mod:`shapehandles.kernels`
-stay the reference (and the path on GPUs); ``tests/test_fused_losses.py`` checks these
-kernels against them, values and gradients, including masks, ties, degenerate rotations
-and NaN inputs.
+stay the reference, the training default and the path on GPUs (training opts in with
+``--fused-loss``; docs/training.md says why it is not the default). ``tests/test_fused_losses.py``
+checks these kernels against them, values and gradients, including masks, ties, degenerate
+rotations and NaN inputs. Unlike the tensor path's ``|a|^2 + |b|^2 - 2 a.b``, ``D`` here is
+``sum (a - b)^2``, exact down to 0.
 
 Coverage sorts the generated handles by ``D`` for each target. With ``S_i = prod_{j<i}(1-e_j)``
 in sorted order, ``C = sum_i d_i e_i S_i``, so ``dC/dd_i = e_i S_i`` and
@@ -22,6 +24,7 @@ in sorted order, ``C = sum_i d_i e_i S_i``, so ``dC/dd_i = e_i S_i`` and
 from __future__ import annotations
 
 import functools
+
 import numba
 import numpy as np
 import torch
@@ -509,11 +512,13 @@ class _Terms:
         self.ge_p, self.ge_c, self.gd_c = np.empty_like(e), np.empty_like(e), np.empty_like(dist)
         p = _precision(dist, e, mask, scale, self.arg, self.ge_p)
         c = _coverage(dist, e, mask, _network(K), scale, _LANES, self.gd_c, self.ge_c)
-        self.values = torch.tensor([p * scale, c * scale], dtype=torch.from_numpy(dist[:0, 0, 0]).dtype)
+        dtype = torch.from_numpy(dist[:0, 0, 0]).dtype
+        self.values = torch.tensor(p * scale, dtype=dtype), torch.tensor(c * scale, dtype=dtype)
 
-    def grads(self, g: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    def grads(self, gp: torch.Tensor, gc: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """``dL/dD`` and ``dL/de`` given ``dL/dP = gp`` and ``dL/dC = gc``."""
         gd, ge = np.empty_like(self.gd_c), np.empty_like(self.e)
-        _combine(float(g[0]), float(g[1]), self.scale, self.e, self.arg, self.gd_c, self.ge_p, self.ge_c, gd, ge)
+        _combine(float(gp), float(gc), self.scale, self.e, self.arg, self.gd_c, self.ge_p, self.ge_c, gd, ge)
         return gd, ge
 
 
@@ -524,8 +529,8 @@ class _SetTerms(torch.autograd.Function):
         return ctx.terms.values
 
     @staticmethod
-    def backward(ctx, g):
-        gd, ge = ctx.terms.grads(g)
+    def backward(ctx, gp, gc):
+        gd, ge = ctx.terms.grads(gp, gc)
         return torch.from_numpy(gd), torch.from_numpy(ge), None
 
 
@@ -556,8 +561,8 @@ class _FieldTerms(torch.autograd.Function):
         return ctx.terms.values
 
     @staticmethod
-    def backward(ctx, g):
-        gd, ge = ctx.terms.grads(g)
+    def backward(ctx, gp, gc):
+        gd, ge = ctx.terms.grads(gp, gc)
         a, R, px, py, pz, ea, eb = ctx.saved
         gpred = None
         if ctx.needs_input_grad[0]:
@@ -573,10 +578,13 @@ class _FieldTerms(torch.autograd.Function):
         return gpred, torch.from_numpy(ge), None, None, None, None
 
 
+@functools.lru_cache(maxsize=16)
+def _all_real(B: int, M: int) -> torch.Tensor:
+    return torch.ones(B, M, dtype=torch.bool)
+
+
 def _mask(target_mask: torch.Tensor | None, B: int, M: int) -> torch.Tensor:
-    if target_mask is None:
-        return torch.ones(B, M, dtype=torch.bool)
-    return target_mask.to(torch.bool)
+    return _all_real(B, M) if target_mask is None else target_mask.to(torch.bool)
 
 
 def _cpu(*ts: torch.Tensor | None) -> bool:
@@ -642,8 +650,7 @@ def set_terms(
     dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(P, C)`` (eq. 3, 4) from ``dist (B, K, M)``, averaged over the batch; see :func:`set_applies`."""
-    out = _SetTerms.apply(dist, existence, _mask(target_mask, dist.shape[0], dist.shape[2]))
-    return out[0], out[1]
+    return _SetTerms.apply(dist, existence, _mask(target_mask, dist.shape[0], dist.shape[2]))
 
 
 def field_terms(
@@ -657,5 +664,4 @@ def field_terms(
     """``(P, C)`` with ``D`` the distance-field similarity (eq. 2) between generated handles
     ``pred (B, K, 12)`` and targets ``(B, M, 12)``, averaged over the batch; see :func:`field_applies`."""
     mask = _mask(target_mask, target.shape[0], target.shape[1])
-    out = _FieldTerms.apply(pred, existence, target, mask, probes.to(pred.dtype), _fused_kind(handle_type))
-    return out[0], out[1]
+    return _FieldTerms.apply(pred, existence, target, mask, probes.to(pred.dtype), _fused_kind(handle_type))

@@ -82,18 +82,19 @@ def reconstruction_terms(
     probes: torch.Tensor,
     target_mask: torch.Tensor | None = None,
     kind: Similarity = "field",
+    fused: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Precision and coverage ``(P, C)`` (eq. 3, 4) between generated ``(B, K, D)`` and target
     ``(B, M, D)`` handle parameters, ``D`` the similarity ``kind``.
 
-    On the CPU this runs the fused kernels of :mod:`shapehandles.fused_losses` (same values
-    and gradients as the tensor functions above, several times faster); elsewhere, or for
-    inputs they do not take, the tensor functions.
+    With ``fused`` and on the CPU this runs the kernels of :mod:`shapehandles.fused_losses`
+    (the same values and gradients as the tensor functions above up to float32 rounding,
+    several times faster); otherwise, or for inputs they do not take, the tensor functions.
     """
-    if kind == "field" and fused_losses.field_applies(handle_type, pred, existence, target, probes, target_mask):
+    if fused and kind == "field" and fused_losses.field_applies(handle_type, pred, existence, target, probes, target_mask):
         return fused_losses.field_terms(handle_type, pred, existence, target, probes, target_mask)
     dist = pairwise(pred, target, handle_type, probes, kind)
-    if fused_losses.set_applies(dist, existence, target_mask):
+    if fused and fused_losses.set_applies(dist, existence, target_mask):
         return fused_losses.set_terms(dist, existence, target_mask)
     return precision(dist, existence, target_mask), coverage(dist, existence, target_mask)
 

@@ -56,6 +56,9 @@ class TrainConfig:
     lr: float = 1e-3
     probes_per_axis: int = 4
     """The similarity's probe grid is this many points per axis over [-1, 1]^3 (paper: 4)."""
+    fused_loss: bool = False
+    """CPU only: compute the set losses with the fused kernels (exact D, ~3x faster per loss
+    step). Off by default: it trains measurably differently from the tensor path (docs/training.md)."""
     vae_lambda: float = 0.1
     vae_c: float = 0.01
     seed: int = 0

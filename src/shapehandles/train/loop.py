@@ -129,7 +129,8 @@ class Trainer:
             noise = torch.randn(shape, generator=noise_gen, device=self.device) * cfg.vae_c**0.5
         z, params, existence = net(x, mask, noise)
         p, c = losses.reconstruction_terms(
-            params, existence, batch["params"], self.handle_type, self.probes, batch["mask"], cfg.similarity
+            params, existence, batch["params"], self.handle_type, self.probes, batch["mask"], cfg.similarity,
+            fused=cfg.fused_loss,
         )
         terms = {"coverage": c, "precision": p}
         if cfg.kind == "vae":
