@@ -126,6 +126,31 @@ def _rotation_backward(p, g00, g01, g02, g10, g11, g12, g20, g21, g22, out):  # 
         out[6] = out[7] = out[8] = 0.0
 
 
+@numba.njit(cache=True, fastmath=_FM, inline="always")
+def _embedding_grad(gd, ak, b, out):  # pragma: no cover - compiled
+    """``dL/da_k = 2 sum_m gd_m (a_k - b_m)`` for one generated handle: ``gd (M,)``, ``ak (P,)``,
+    ``b (M, P)`` -> ``out (P,)``, four targets at a time."""
+    M, P = b.shape
+    zero, two = ak.dtype.type(0.0), ak.dtype.type(2.0)
+    total = zero
+    for m in range(M):
+        total += gd[m]
+    for j in range(P):
+        out[j] = two * total * ak[j]
+    m = 0
+    while m + 4 <= M:
+        w0, w1, w2, w3 = two * gd[m], two * gd[m + 1], two * gd[m + 2], two * gd[m + 3]
+        b0, b1, b2, b3 = b[m], b[m + 1], b[m + 2], b[m + 3]
+        for j in range(P):
+            out[j] -= w0 * b0[j] + w1 * b1[j] + w2 * b2[j] + w3 * b3[j]
+        m += 4
+    while m < M:
+        w0, b0 = two * gd[m], b[m]
+        for j in range(P):
+            out[j] -= w0 * b0[j]
+        m += 1
+
+
 # --- distance-field embeddings at the probes ------------------------------------------------
 # Constants are cast to the array dtype so that float32 stays float32 (and vectorises).
 
@@ -150,10 +175,15 @@ def _box_embed(params, R, px, py, pz, out):  # pragma: no cover - compiled
 
 
 @_jit
-def _box_backward(params, R, px, py, pz, g, out):  # pragma: no cover - compiled
-    """``dL/dparams (N, 12)`` from ``dL/dfield g (N, P)`` (rotation included)."""
+def _box_backward(params, R, px, py, pz, gd, ea, eb, out):  # pragma: no cover - compiled
+    """``dL/dparams (B*K, 12)`` (rotation included) from ``dL/dD gd (B, K, M)`` and the
+    embeddings ``ea (B, K, P)``, ``eb (B, M, P)``: each handle's field gradient is formed
+    on the fly (:func:`_embedding_grad`) and used while it is in cache."""
     zero, one, eps = params.dtype.type(0.0), params.dtype.type(1.0), params.dtype.type(1e-12)
+    K = ea.shape[1]
+    g = np.empty(px.shape[0], params.dtype)
     for h in range(params.shape[0]):
+        _embedding_grad(gd[h // K, h % K], ea[h // K, h % K], eb[h // K], g)
         c0, c1, c2, l0, l1, l2 = params[h, 0], params[h, 1], params[h, 2], params[h, 3], params[h, 4], params[h, 5]
         r00, r01, r02 = R[h, 0, 0], R[h, 0, 1], R[h, 0, 2]
         r10, r11, r12 = R[h, 1, 0], R[h, 1, 1], R[h, 1, 2]
@@ -161,7 +191,7 @@ def _box_backward(params, R, px, py, pz, g, out):  # pragma: no cover - compiled
         gl0 = gl1 = gl2 = u0 = u1 = u2 = zero
         v00 = v01 = v02 = v10 = v11 = v12 = v20 = v21 = v22 = zero
         for j in range(px.shape[0]):
-            gj = g[h, j]
+            gj = g[j]
             dx, dy, dz = px[j] - c0, py[j] - c1, pz[j] - c2
             q0 = r00 * dx + r10 * dy + r20 * dz
             q1 = r01 * dx + r11 * dy + r21 * dz
@@ -226,16 +256,20 @@ def _sphere_embed(params, px, py, pz, out):  # pragma: no cover - compiled
 
 
 @_jit
-def _sphere_backward(params, px, py, pz, g, out):  # pragma: no cover - compiled
-    """``dL/dparams (N, 12)`` of the sphere distance: each probe's gradient goes to its nearest sphere."""
+def _sphere_backward(params, px, py, pz, gd, ea, eb, out):  # pragma: no cover - compiled
+    """``dL/dparams (B*K, 12)`` of the sphere distance (each probe's gradient goes to its
+    nearest sphere), from ``gd``, ``ea``, ``eb`` as in :func:`_box_backward`."""
     zero, one, eps = params.dtype.type(0.0), params.dtype.type(1.0), params.dtype.type(1e-12)
+    K = ea.shape[1]
+    g = np.empty(px.shape[0], params.dtype)
     for h in range(params.shape[0]):
+        _embedding_grad(gd[h // K, h % K], ea[h // K, h % K], eb[h // K], g)
         p = params[h]
         r0, r1, r2 = p[0], p[1], p[2]
         a0, a1, a2, b0, b1, b2, e0, e1, e2 = p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11]
         gr0 = gr1 = gr2 = ga0 = ga1 = ga2 = gb0 = gb1 = gb2 = ge0 = ge1 = ge2 = zero
         for j in range(px.shape[0]):
-            gj = g[h, j]
+            gj = g[j]
             x, y, z = px[j], py[j], pz[j]
             sa = (x - a0) ** 2 + (y - a1) ** 2 + (z - a2) ** 2
             sb = (x - b0) ** 2 + (y - b1) ** 2 + (z - b2) ** 2
@@ -304,34 +338,6 @@ def _pairwise(a, b, out):  # pragma: no cover - compiled
                     s0 += t0 * t0
                 out[i, k, m] = s0
                 m += 1
-@_jit
-def _pairwise_backward(gd, a, b, out):  # pragma: no cover - compiled
-    """``dL/da_k = 2 sum_m gd_km (a_k - b_m)``: ``out (B, K, P)``, four targets at a time."""
-    B, K, P = a.shape
-    M = b.shape[1]
-    zero, two = a.dtype.type(0.0), a.dtype.type(2.0)
-    for i in range(B):
-        for k in range(K):
-            o, ak, g = out[i, k], a[i, k], gd[i, k]
-            total = zero
-            for m in range(M):
-                total += g[m]
-            for j in range(P):
-                o[j] = two * total * ak[j]
-            m = 0
-            while m + 4 <= M:
-                w0, w1, w2, w3 = two * g[m], two * g[m + 1], two * g[m + 2], two * g[m + 3]
-                b0, b1, b2, b3 = b[i, m], b[i, m + 1], b[i, m + 2], b[i, m + 3]
-                for j in range(P):
-                    o[j] -= w0 * b0[j] + w1 * b1[j] + w2 * b2[j] + w3 * b3[j]
-                m += 4
-            while m < M:
-                w0, b0 = two * g[m], b[i, m]
-                for j in range(P):
-                    o[j] -= w0 * b0[j]
-                m += 1
-
-
 def sorting_network(n: int) -> np.ndarray:
     """Comparators ``(C, 2)`` of Batcher's odd-even merge sort for ``n`` keys (``i < j``: min to ``i``).
 
@@ -534,48 +540,72 @@ class _SetTerms(torch.autograd.Function):
         return torch.from_numpy(gd), torch.from_numpy(ge), None
 
 
+@numba.njit(cache=True)
+def _field_forward(a, t, e, mask, probes_t, box, network, scale, lanes):  # pragma: no cover - compiled
+    """Everything up to the loss values in one compiled call (no Python between the passes).
+
+    ``a (B, K, 12)``, ``t (B, M, 12)``, ``probes_t (3, P)``. Returns ``P``, ``C`` (batch means)
+    and what the backward needs.
+    """
+    B, K, _ = a.shape
+    M, n = t.shape[1], probes_t.shape[1]
+    px, py, pz = probes_t[0], probes_t[1], probes_t[2]
+    a2, t2 = a.reshape(B * K, 12), t.reshape(B * M, 12)
+    emb_a, emb_b = np.empty((B * K, n), a.dtype), np.empty((B * M, n), a.dtype)
+    R = np.empty((B * K, 3, 3), a.dtype)
+    if box:
+        Rt = np.empty((B * M, 3, 3), a.dtype)
+        _rotations(a2, R)
+        _rotations(t2, Rt)
+        _box_embed(a2, R, px, py, pz, emb_a)
+        _box_embed(t2, Rt, px, py, pz, emb_b)
+    else:
+        _sphere_embed(a2, px, py, pz, emb_a)
+        _sphere_embed(t2, px, py, pz, emb_b)
+    ea, eb = emb_a.reshape(B, K, n), emb_b.reshape(B, M, n)
+    dist = np.empty((B, K, M), a.dtype)
+    _pairwise(ea, eb, dist)
+    arg = np.empty((B, K), np.int64)
+    ge_p, ge_c, gd_c = np.empty_like(e), np.empty_like(e), np.empty_like(dist)
+    p = _precision(dist, e, mask, scale, arg, ge_p)
+    c = _coverage(dist, e, mask, network, scale, lanes, gd_c, ge_c)
+    return p * scale, c * scale, (R, ea, eb, arg, ge_p, ge_c, gd_c)
+
+
+@numba.njit(cache=True)
+def _field_backward(gp, gc, scale, a, e, probes_t, box, want_pred, saved):  # pragma: no cover - compiled
+    """``dL/dpred (B, K, 12)`` (zeros unless ``want_pred``) and ``dL/de`` given ``dL/dP, dL/dC``."""
+    R, ea, eb, arg, ge_p, ge_c, gd_c = saved
+    B, K = ea.shape[0], ea.shape[1]
+    gd, ge = np.empty_like(gd_c), np.empty_like(e)
+    _combine(gp, gc, scale, e, arg, gd_c, ge_p, ge_c, gd, ge)
+    out = np.zeros((B * K, 12), a.dtype)
+    if want_pred:
+        px, py, pz = probes_t[0], probes_t[1], probes_t[2]
+        if box:
+            _box_backward(a.reshape(B * K, 12), R, px, py, pz, gd, ea, eb, out)
+        else:
+            _sphere_backward(a.reshape(B * K, 12), px, py, pz, gd, ea, eb, out)
+    return out.reshape(B, K, 12), ge
+
+
 class _FieldTerms(torch.autograd.Function):
     @staticmethod
     def forward(ctx, pred, e, target, mask, probes, kind):
-        p = _np(probes).T.copy()  # (3, P): the kernels' inner loops run over probes
-        px, py, pz = p[0], p[1], p[2]
-        a, t = _np(pred), _np(target)
-        B, K, M, n = a.shape[0], a.shape[1], t.shape[1], px.shape[0]
-        a, t = a.reshape(B * K, 12), t.reshape(B * M, 12)
-        emb_a, emb_b = np.empty((B * K, n), a.dtype), np.empty((B * M, n), a.dtype)
-        R = None
-        if kind == "cuboid":
-            R, Rt = np.empty((B * K, 3, 3), a.dtype), np.empty((B * M, 3, 3), a.dtype)
-            _rotations(a, R)
-            _rotations(t, Rt)
-            _box_embed(a, R, px, py, pz, emb_a)
-            _box_embed(t, Rt, px, py, pz, emb_b)
-        else:
-            _sphere_embed(a, px, py, pz, emb_a)
-            _sphere_embed(t, px, py, pz, emb_b)
-        ea, eb = emb_a.reshape(B, K, n), emb_b.reshape(B, M, n)
-        dist = np.empty((B, K, M), a.dtype)
-        _pairwise(ea, eb, dist)
-        ctx.terms = _Terms(dist, _np(e), _np(mask))
-        ctx.kind, ctx.saved = kind, (a, R, px, py, pz, ea, eb)
-        return ctx.terms.values
+        a, e_np, probes_t = _np(pred), _np(e), np.ascontiguousarray(_np(probes).T)
+        box = kind == "cuboid"
+        B, K = a.shape[0], a.shape[1]
+        p, c, saved = _field_forward(a, _np(target), e_np, _np(mask), probes_t, box, _network(K), 1.0 / B, _LANES)
+        ctx.inputs = (1.0 / B, a, e_np, probes_t, box, saved)
+        dtype = pred.dtype
+        return torch.tensor(p, dtype=dtype), torch.tensor(c, dtype=dtype)
 
     @staticmethod
     def backward(ctx, gp, gc):
-        gd, ge = ctx.terms.grads(gp, gc)
-        a, R, px, py, pz, ea, eb = ctx.saved
-        gpred = None
-        if ctx.needs_input_grad[0]:
-            gemb = np.empty_like(ea)
-            _pairwise_backward(gd, ea, eb, gemb)
-            gemb = gemb.reshape(a.shape[0], -1)
-            out = np.empty_like(a)
-            if ctx.kind == "cuboid":
-                _box_backward(a, R, px, py, pz, gemb, out)
-            else:
-                _sphere_backward(a, px, py, pz, gemb, out)
-            gpred = torch.from_numpy(out).view(ea.shape[0], ea.shape[1], 12)
-        return gpred, torch.from_numpy(ge), None, None, None, None
+        scale, a, e_np, probes_t, box, saved = ctx.inputs
+        want = bool(ctx.needs_input_grad[0])
+        gpred, ge = _field_backward(float(gp), float(gc), scale, a, e_np, probes_t, box, want, saved)
+        return (torch.from_numpy(gpred) if want else None), torch.from_numpy(ge), None, None, None, None
 
 
 @functools.lru_cache(maxsize=16)
