@@ -207,3 +207,17 @@ def test_fused_loss_option_trains_like_the_tensor_path(data, tmp_path):
         first.append(rows(out)[0])
     for key in ("coverage", "precision", "loss"):
         assert abs(first[0][key] - first[1][key]) <= 1e-4 * max(1.0, abs(first[0][key])), (key, first)
+
+
+def test_warns_when_training_switches_off_every_handle(data, tmp_path, capsys):
+    """The joint ablation's collapse (all existence -> 0 makes P = C = 0) gets one warning line."""
+    t = trainer(data, tmp_path / "w", iterations=2)
+    t.fit()
+    assert "warning" not in capsys.readouterr().err
+    last = t.model.decoder.existence_branch[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(-20.0)
+    t.finish()
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "switches off every handle" in err, err

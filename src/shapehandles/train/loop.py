@@ -14,6 +14,7 @@ bit-identical to an uninterrupted one on the same machine.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -182,8 +183,26 @@ class Trainer:
             if rows:
                 cfg = self.config
                 metrics.plot(rows, self.out / "loss_curve.png", f"{cfg.preset}: {cfg.kind}, {cfg.schedule}")
+            if self.state.complete and self.existing_handles() == 0:
+                print(
+                    f"shapehandles: warning: {self.out}: the trained model switches off every handle (existence"
+                    " < 0.5 on a training batch); P and C are both 0 there, the set losses' trivial minimum",
+                    file=sys.stderr,
+                )
         self.ctx.barrier()
         return self.out
+
+    def existing_handles(self) -> int:
+        """How many handles the model keeps (existence > 0.5, eval mode) on the first training batch."""
+        was_training = self.model.training
+        self.model.eval()
+        try:
+            with torch.no_grad():
+                x, mask = batch_inputs(self.model, self.stream.batch(0, self.device))
+                existence = self.model(x, mask)[2]
+        finally:
+            self.model.train(was_training)
+        return int((existence > 0.5).sum())
 
     def run_stage(self, si: int) -> None:
         """Train stage ``si`` (``config.stages()[si]``) from where the run stands to its end."""
