@@ -226,3 +226,20 @@ def test_dispatch():
     l2 = losses.reconstruction_terms(pred, e, target.detach(), CUBOID, probes, kind="l2")
     d = losses.pairwise(pred, target.detach(), CUBOID, probes, "l2")
     assert torch.allclose(l2[0], losses.precision(d, e)) and torch.allclose(l2[1], losses.coverage(d, e))
+
+
+@pytest.mark.parametrize("wants", [(True, False), (False, True)])
+def test_gradient_to_one_input_only(wants):
+    """Stage 1 needs dL/dparams only, stage 2 dL/de only: the other input may not require grad."""
+    gen = torch.Generator().manual_seed(7)
+    pred0 = CUBOID.from_raw(torch.tanh(torch.randn(2, 5, 12, generator=gen)))
+    e0 = torch.rand(2, 5, generator=gen)
+    target = CUBOID.from_raw(torch.tanh(torch.randn(2, 4, 12, generator=gen)))
+    grads = []
+    for fn in (fused_losses.field_terms, lambda *a: _reference(*a)):
+        pred, e = pred0.clone().requires_grad_(wants[0]), e0.clone().requires_grad_(wants[1])
+        p, c = fn(CUBOID, pred, e, target, probe_grid(), None)
+        (p + c).backward()
+        assert (e if wants[0] else pred).grad is None
+        grads.append((pred if wants[0] else e).grad)
+    assert torch.allclose(grads[0], grads[1], rtol=1e-4, atol=1e-5)

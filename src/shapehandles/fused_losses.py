@@ -37,7 +37,7 @@ from shapehandles.kernels import sphere_triangle as _st
 # inputs propagate as they do in the tensor path.
 _FM = {"nsz", "contract", "reassoc", "arcp"}
 _BIG = 1e6  # what the tensor path's masked min returns when a shape has no target handle
-_LANES = 256  # coverage lanes (targets) per pass
+_LANES = 128  # coverage lanes (targets) per pass: key and index rows stay in L1
 
 
 def _jit(fn):
