@@ -79,12 +79,12 @@ def test_only_existing_handles_are_items(tmp_path):
         HandleDataset(tmp_path, "train")
 
 
-@pytest.mark.parametrize("type_name", ["cuboid", "sphere_triangle"])
+@pytest.mark.parametrize("type_name", ["cuboid", "sphere_triangle", "superquadric"])
 def test_augmentation_moves_points_and_handles_together(type_name):
     """A rotation about +Y keeps every point's signed distance to every handle."""
     ht = get_handle_type(type_name)
     g = torch.Generator().manual_seed(0)
-    params = ht.from_raw(torch.rand(6, 12, generator=g, dtype=torch.float64) * 2 - 1)
+    params = ht.from_raw(torch.rand(6, ht.num_params, generator=g, dtype=torch.float64) * 2 - 1)
     points = torch.rand(50, 3, generator=g, dtype=torch.float64) * 2 - 1
     angle = 1.234
     moved = rotate_params_y(type_name, params, angle)

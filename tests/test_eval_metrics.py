@@ -94,13 +94,23 @@ def test_empty_prediction_scores_zero():
     assert row["iou"] == 0.0 and row["handles"] == 0 and math.isnan(row["chamfer_l1"]) and row["fscore"] == 0.0
 
 
-def test_sphere_triangle_reframing_preserves_the_source_shape():
+def _random_sphere_triangles(rng: np.random.Generator) -> np.ndarray:
+    return np.concatenate([rng.uniform(0.05, 0.2, (4, 3)), rng.uniform(-0.5, 0.5, (4, 9))], 1)
+
+
+def _random_superquadrics(rng: np.random.Generator) -> np.ndarray:
+    c, l = rng.uniform(-0.5, 0.5, (4, 3)), rng.uniform(0.1, 0.4, (4, 3))
+    return np.concatenate([c, l, rng.normal(size=(4, 6)), rng.uniform(0.1, 2, (4, 2))], 1)
+
+
+@pytest.mark.parametrize("kind,random_params", [("sphere_triangle", _random_sphere_triangles),
+                                                ("superquadric", _random_superquadrics)])
+def test_reframing_preserves_the_source_shape(kind, random_params):
     from shapehandles.eval.shapes import in_frame_of
 
-    rng = np.random.default_rng(0)
-    params = np.concatenate([rng.uniform(0.05, 0.2, (4, 3)), rng.uniform(-0.5, 0.5, (4, 9))], 1)
+    params = random_params(np.random.default_rng(0))
     src_frame, gt_frame = Frame(np.array([0.3, -1.0, 2.0]), 1.5), Frame(np.array([0.1, -0.8, 2.2]), 2.0)
-    pred = HandleSet("sphere_triangle", params, frame=src_frame)
+    pred = HandleSet(kind, params, frame=src_frame)
     moved = in_frame_of(pred, gt_frame, "pred")
     # A point inside in the source coordinates is inside after re-framing, and vice versa.
     p_src = src_frame.to_source(np.random.default_rng(1).uniform(-1, 1, (5000, 3)))

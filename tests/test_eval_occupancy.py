@@ -35,6 +35,13 @@ def _random_sphere_triangles(k: int, seed: int) -> np.ndarray:
     return rows
 
 
+def _random_superquadrics(k: int, seed: int) -> np.ndarray:
+    return np.concatenate([_random_cuboids(k, seed), np.random.default_rng(seed + 100).uniform(0.1, 2.0, (k, 2))], 1)
+
+
+RANDOM = {"cuboid": _random_cuboids, "sphere_triangle": _random_sphere_triangles, "superquadric": _random_superquadrics}
+
+
 def test_winding_number_matches_analytic_sphere():
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.7)  # 20k faces, inscribed: error < 1e-3
     p = _points(30_000)
@@ -70,9 +77,9 @@ def test_fast_sphere_triangle_inside_equals_kernel(seed):
         assert torch.equal(sphere_triangle_inside(p, params[k]), st.inside(p, params[k]))
 
 
-@pytest.mark.parametrize("kind", ["cuboid", "sphere_triangle"])
+@pytest.mark.parametrize("kind", list(RANDOM))
 def test_bounds_contain_every_inside_point(kind):
-    params = _random_cuboids(20, 3) if kind == "cuboid" else _random_sphere_triangles(20, 3)
+    params = RANDOM[kind](20, 3)
     hs = HandleSet(kind, params)
     p = _points(20_000, 4)
     box = BOUNDS[kind](params)
@@ -83,9 +90,9 @@ def test_bounds_contain_every_inside_point(kind):
     assert (inside.sum(1) > 0).sum() >= 12  # most handles hold points: the test cannot pass vacuously
 
 
-@pytest.mark.parametrize("kind", ["cuboid", "sphere_triangle"])
+@pytest.mark.parametrize("kind", list(RANDOM))
 def test_pruned_union_equals_naive(kind):
-    params = _random_cuboids(30, 5) if kind == "cuboid" else _random_sphere_triangles(30, 5)
+    params = RANDOM[kind](30, 5)
     existence = np.random.default_rng(6).uniform(0, 1, len(params))
     hs = HandleSet(kind, params, existence)
     p = _points(20_000, 8)

@@ -3,8 +3,8 @@
 ::
 
     {"format": "shapehandles/1",
-     "type": "cuboid" | "sphere_triangle" | ...,
-     "params": [[12 numbers], ...],          # one row per handle, canonical frame
+     "type": "cuboid" | "sphere_triangle" | "superquadric" | ...,
+     "params": [[D numbers], ...],           # one row per handle (D = 12, 14 for superquadrics), canonical frame
      "existence": [p, ...],                   # optional, default all 1
      "frame": {"center": [x, y, z], "scale": s},  # optional: x_source = scale * x + center
      "meta": {...}}                           # optional, free-form (source id, method, ...)

@@ -17,6 +17,7 @@ import torch
 
 from shapehandles.kernels import cuboid as _cuboid
 from shapehandles.kernels import sphere_triangle as _st
+from shapehandles.kernels import superquadric as _sq
 
 TensorFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
@@ -177,5 +178,72 @@ SPHERE_TRIANGLE = register(
         inside=_st.inside,
         mesh=sphere_triangle_mesh,
         validate=_sphere_triangle_validate,
+    )
+)
+
+# --- superquadrics ---------------------------------------------------------------------
+
+
+def _sgnpow(t: np.ndarray, e: float) -> np.ndarray:
+    """``sign(t) |t|^e``, with the cos/sin round-off at the grid's right angles snapped to 0 first."""
+    t = np.where(np.abs(t) < 1e-12, 0.0, t)
+    return np.sign(t) * np.abs(t) ** e
+
+
+@lru_cache(maxsize=4)
+def _lat_lon_faces(n_lat: int, n_lon: int) -> np.ndarray:
+    """Outward triangles of a latitude-longitude grid: south pole 0, ``n_lat - 1`` rings of
+    ``n_lon`` vertices (south to north, counter-clockwise about +z), north pole last."""
+    j = np.arange(n_lon)
+    jn = (j + 1) % n_lon
+    last = 1 + (n_lat - 2) * n_lon  # first vertex of the northernmost ring
+    rows = [np.stack([np.zeros_like(j), 1 + jn, 1 + j], axis=1)]
+    for start in range(1, last, n_lon):
+        a, b = start + j, start + jn
+        rows += [np.stack([a, b, b + n_lon], axis=1), np.stack([a, b + n_lon, a + n_lon], axis=1)]
+    rows.append(np.stack([np.full_like(j, last + n_lon), last + j, last + jn], axis=1))
+    return np.concatenate(rows).astype(np.int64)
+
+
+def superquadric_mesh(params: np.ndarray, n_lat: int = 24, n_lon: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """Watertight, outward mesh of a superquadric from its parametric form on a latitude-longitude grid.
+
+    ``l * (cos eta^e1 cos omega^e2, cos eta^e1 sin omega^e2, sin eta^e1)`` (signed powers) with
+    single pole vertices, then placed by the centre and rotation as a cuboid's local frame.
+    """
+    l, e1, e2 = params[3:6], params[12], params[13]
+    eta = np.linspace(-np.pi / 2, np.pi / 2, n_lat + 1)[1:-1, None]  # the rings, poles apart
+    omega = np.linspace(-np.pi, np.pi, n_lon, endpoint=False)[None, :]
+    ce, se = _sgnpow(np.cos(eta), e1), _sgnpow(np.sin(eta), e1)
+    co, so = _sgnpow(np.cos(omega), e2), _sgnpow(np.sin(omega), e2)
+    rings = np.stack([ce * co, ce * so, np.broadcast_to(se, (n_lat - 1, n_lon))], axis=-1).reshape(-1, 3)
+    local = np.concatenate([[[0.0, 0.0, -1.0]], rings, [[0.0, 0.0, 1.0]]]) * l
+    _, _, R = _cuboid.split(torch.as_tensor(params[:12], dtype=torch.float64))
+    return params[0:3] + local @ R.numpy().T, _lat_lon_faces(n_lat, n_lon).copy()
+
+
+def _superquadric_validate(params: np.ndarray) -> str | None:
+    problem = _cuboid_validate(params[:, :12])  # the first 12 are laid out as a cuboid's
+    if problem:
+        return problem
+    e = params[:, 12:14]
+    bad = np.flatnonzero(((e <= 0) | (e > 2)).any(axis=1))
+    if len(bad):
+        return f"handle {bad[0]} has shape exponents (e1, e2) = {e[bad[0]].tolist()} outside (0, 2]"
+    return None
+
+
+SUPERQUADRIC = register(
+    HandleType(
+        name="superquadric",
+        num_params=_sq.NUM_PARAMS,
+        param_names=CUBOID.param_names + ("e1", "e2"),
+        from_raw=_sq.from_raw,
+        to_raw=_sq.to_raw,
+        distance=_sq.signed_distance,
+        signed_distance=_sq.signed_distance,
+        inside=_sq.inside,
+        mesh=superquadric_mesh,
+        validate=_superquadric_validate,
     )
 )

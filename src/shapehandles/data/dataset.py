@@ -37,8 +37,8 @@ def rotate_params_y(handle_type: str, params: torch.Tensor, angle: float) -> tor
     """Rotate handle parameters ``(M, D)`` about +Y by ``angle`` (radians)."""
     R = rotation_y(angle, params.dtype)
     out = params.clone()
-    if handle_type == "cuboid":
-        vec_slices = (slice(0, 3), slice(6, 9), slice(9, 12))  # centre, r1, r2; half-extents unchanged
+    if handle_type in ("cuboid", "superquadric"):
+        vec_slices = (slice(0, 3), slice(6, 9), slice(9, 12))  # centre, r1, r2; half-extents, exponents unchanged
     elif handle_type == "sphere_triangle":
         vec_slices = (slice(3, 6), slice(6, 9), slice(9, 12))  # the three centres; radii unchanged
     else:

@@ -1,10 +1,11 @@
 """The browser editor: viser widgets and gizmos wired to an :class:`EditorState`.
 
 The scene shows every existing handle as a coloured mesh (canonical frame, +Y up). Click a
-handle (or pick it in the "Handle" list) to select it: a cuboid gets a move/rotate gizmo and
-half-extent sliders, a sphere-triangle one move gizmo per sphere and radius sliders. With a
-VAE checkpoint, "Adapt rest of shape" re-fits the whole set to the edits (paper Eq. 7) and
-"Sample" / "Complete from selected" call the other latent-space applications.
+handle (or pick it in the "Handle" list) to select it: a cuboid or superquadric gets a
+move/rotate gizmo and half-extent sliders, a sphere-triangle one move gizmo per sphere and
+radius sliders. With a VAE checkpoint, "Adapt rest of shape" re-fits the whole set to the
+edits (paper Eq. 7) and "Sample" / "Complete from selected" call the other latent-space
+applications.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 
 from shapehandles.editor.actions import ModelActions
 from shapehandles.editor.state import (
+    BOX_LAYOUT_TYPES,
     MIN_SIZE,
     EditorState,
     cuboid_pose,
@@ -130,7 +132,7 @@ class Editor:
         gui, scene = self.server.gui, self.server.scene
         self._selection_folder = gui.add_folder(f"Handle {i}", order=20)
         with self._selection_folder:
-            if self.state.handles.type == "cuboid":
+            if self.state.handles.type in BOX_LAYOUT_TYPES:
                 position, wxyz = cuboid_pose(p)
                 g = scene.add_transform_controls(
                     "/gizmo/pose", scale=_gizmo_scale(p[3:6]), position=position, wxyz=wxyz, depth_test=False

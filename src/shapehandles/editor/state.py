@@ -3,8 +3,9 @@
 Every browser action goes through :class:`EditorState`, so the logic is testable on its
 own and the viser wiring (:mod:`shapehandles.editor.app`) only moves values between
 widgets and this object. Cuboids are edited as a pose (centre + rotation, which a gizmo
-gives as a position and a ``wxyz`` quaternion) plus half-extents; sphere-triangles as
-three sphere centres plus three radii. Coordinates are the file's canonical frame.
+gives as a position and a ``wxyz`` quaternion) plus half-extents, and so are superquadrics
+(their first 12 parameters are a cuboid's; the exponents stay); sphere-triangles as three
+sphere centres plus three radii. Coordinates are the file's canonical frame.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from scipy.spatial.transform import Rotation
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import EXISTS, HandleSet, save_handles
 
-EDITABLE_TYPES = ("cuboid", "sphere_triangle")
+BOX_LAYOUT_TYPES = ("cuboid", "superquadric")  # c, l, r1, r2 first: edited by pose and half-extents
+EDITABLE_TYPES = (*BOX_LAYOUT_TYPES, "sphere_triangle")
 MIN_SIZE = 1e-3  # smallest half-extent / radius an edit may set
 
 
@@ -60,7 +62,7 @@ def wxyz_to_matrix(wxyz) -> np.ndarray:
 
 
 def cuboid_pose(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gizmo pose ``(position (3,), wxyz (4,))`` of a cuboid ``(12,)``: its centre and rotation."""
+    """Gizmo pose ``(position (3,), wxyz (4,))`` of a cuboid ``(12,)`` or superquadric: its centre and rotation."""
     return np.array(params[0:3], dtype=np.float64), matrix_to_wxyz(rotation_matrix(params[6:9], params[9:12]))
 
 
@@ -129,7 +131,7 @@ class EditorState:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if handles.type not in EDITABLE_TYPES:
-            raise ShapeHandlesError(f"the editor edits {' and '.join(EDITABLE_TYPES)} handles, not {handles.type!r}")
+            raise ShapeHandlesError(f"the editor edits {', '.join(EDITABLE_TYPES)} handles, not {handles.type!r}")
         self.handles = _copy(handles)
         self.base = _copy(handles)
         self.output = Path(output)
@@ -161,33 +163,33 @@ class EditorState:
             self._record(key)
             self.handles.params[index] = new_params
 
-    def _check(self, index: int, type_name: str) -> np.ndarray:
-        if self.handles.type != type_name:
-            raise ShapeHandlesError(f"this edit needs {type_name} handles, the set holds {self.handles.type}")
+    def _check(self, index: int, type_names: tuple[str, ...]) -> np.ndarray:
+        if self.handles.type not in type_names:
+            raise ShapeHandlesError(f"this edit needs {' or '.join(type_names)} handles, the set holds {self.handles.type}")
         if not 0 <= index < len(self.handles):
             raise ShapeHandlesError(f"no handle {index} (the set has {len(self.handles)})")
         return self.handles.params[index]
 
     def set_pose(self, index: int, position, wxyz) -> None:
-        """Move and rotate cuboid ``index`` to a gizmo pose."""
+        """Move and rotate cuboid (or superquadric) ``index`` to a gizmo pose."""
         with self.lock:
-            p = self._check(index, "cuboid")
+            p = self._check(index, BOX_LAYOUT_TYPES)
             self._edit(("pose", index), index, cuboid_with_pose(p, position, wxyz))
 
     def set_half_extents(self, index: int, half_extents) -> None:
         with self.lock:
-            p = self._check(index, "cuboid")
+            p = self._check(index, BOX_LAYOUT_TYPES)
             self._edit(("size", index), index, cuboid_with_half_extents(p, half_extents))
 
     def set_centre(self, index: int, k: int, position) -> None:
         """Move sphere ``k`` (0, 1, 2) of sphere-triangle ``index``."""
         with self.lock:
-            p = self._check(index, "sphere_triangle")
+            p = self._check(index, ("sphere_triangle",))
             self._edit(("centre", index, k), index, sphere_triangle_with_centre(p, k, position))
 
     def set_radius(self, index: int, k: int, radius: float) -> None:
         with self.lock:
-            p = self._check(index, "sphere_triangle")
+            p = self._check(index, ("sphere_triangle",))
             self._edit(("radius", index, k), index, sphere_triangle_with_radius(p, k, radius))
 
     def remove(self, index: int) -> None:

@@ -51,11 +51,13 @@ def _sphere_triangle_bounds(params: np.ndarray) -> np.ndarray:
     return np.stack([(c - r).min(axis=1), (c + r).max(axis=1)], axis=1)
 
 
-# Exact axis-aligned bounds ``(K, D) -> (K, 2, 3)`` (lo, hi) of each handle's volume, by type name.
+# Axis-aligned bounds ``(K, D) -> (K, 2, 3)`` (lo, hi) that contain each handle's volume, by type
+# name: exact for cuboids and sphere-triangles; a superquadric lies in its box (same first 12 params).
 # A type without an entry is tested at every point (correct, only slower).
 BOUNDS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "cuboid": _cuboid_bounds,
     "sphere_triangle": _sphere_triangle_bounds,
+    "superquadric": _cuboid_bounds,
 }
 
 _PAD = 1e-9  # grow boxes a hair so that points on a handle's boundary are never pruned

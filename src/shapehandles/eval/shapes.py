@@ -5,7 +5,7 @@ in the canonical frame) or a handle file (e.g. GRASS boxes: the union of its han
 prediction is a handle file. Handle parameters are in the canonical frame of the file's own
 ``frame``; when a prediction and its ground truth both record a frame and the two differ,
 the prediction is re-expressed in the ground truth's frame (a similarity map, exact for
-cuboids and sphere-triangles) before scoring.
+cuboids, sphere-triangles and superquadrics) before scoring.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def load_shape(path: str | os.PathLike) -> Shape:
 def _similarity(params: np.ndarray, type_name: str, a: float, b: np.ndarray, where: str) -> np.ndarray:
     """Parameters of the handles under ``x -> a x + b`` (``a > 0``)."""
     out = params.copy()
-    if type_name == "cuboid":
+    if type_name in ("cuboid", "superquadric"):  # centre and half-extents scale; rotation, exponents stay
         out[:, 0:3] = a * params[:, 0:3] + b
         out[:, 3:6] = a * params[:, 3:6]
     elif type_name == "sphere_triangle":
