@@ -16,6 +16,7 @@ from shapehandles.handles import SUPERQUADRIC, sample_triangles, superquadric_me
 from shapehandles.kernels import cuboid
 from shapehandles.kernels import superquadric as sq
 from shapehandles.kernels.rotation import rotation_6d_to_matrix
+from shapehandles.kernels.similarity import probe_grid
 
 
 def random_superquadrics(n, gen, dtype=torch.float64):
@@ -246,3 +247,13 @@ def test_editor_moves_and_resizes_superquadrics_as_cuboids():
     assert p[12:].tolist() == ROWS[1][12:]
     with pytest.raises(ShapeHandlesError, match="sphere_triangle"):
         s.set_radius(0, 0, 0.1)
+
+
+def test_all_zero_rows_stay_finite():
+    """Training batches pad target sets with all-zero rows (masked out): their fields must not be NaN."""
+    probes = probe_grid(dtype=torch.float32)
+    zero = torch.zeros(2, 14, requires_grad=True)
+    d = SUPERQUADRIC.distance(probes, zero)
+    assert torch.isfinite(d).all()
+    d.sum().backward()
+    assert torch.isfinite(zero.grad).all()

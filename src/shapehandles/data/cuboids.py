@@ -120,11 +120,23 @@ def fit_pca_cuboid(
     return box_from_axes(R, corners, min_half)
 
 
-def keep_largest(params: np.ndarray, k: int) -> np.ndarray:
-    """The ``k`` boxes of largest volume, in decreasing volume order (stable for ties)."""
-    vol = np.prod(params[:, 3:6], axis=1)
+def keep_largest(params: np.ndarray, k: int, volumes: np.ndarray | None = None) -> np.ndarray:
+    """The ``k`` handles of largest volume, in decreasing volume order (stable for ties).
+
+    ``volumes (K,)`` defaults to the boxes' ``prod(l)`` (the order is the same as for ``8 prod(l)``);
+    other handle types pass their own.
+    """
+    vol = np.prod(params[:, 3:6], axis=1) if volumes is None else np.asarray(volumes)
     order = np.argsort(-vol, kind="stable")
     return params[order[:k]]
+
+
+def part_faces(faces: np.ndarray, labels: np.ndarray) -> list[np.ndarray]:
+    """The faces of each part of a per-face segmentation ``labels (F,)``, in sorted label order."""
+    labels = np.asarray(labels).reshape(-1)
+    if len(labels) != len(faces):
+        raise ShapeHandlesError(f"segmentation has {len(labels)} labels but the mesh has {len(faces)} faces")
+    return [faces[labels == lab] for lab in np.unique(labels)]
 
 
 def fit_part_cuboids(
@@ -134,13 +146,8 @@ def fit_part_cuboids(
 
     ``labels (F,)`` assigns a part id to every face. Boxes are in the mesh's coordinates.
     """
-    labels = np.asarray(labels).reshape(-1)
-    if len(labels) != len(faces):
-        raise ShapeHandlesError(f"segmentation has {len(labels)} labels but the mesh has {len(faces)} faces")
-    rows = []
-    parts = np.unique(labels)
-    for lab in parts:
-        rows.append(fit_pca_cuboid(vertices, faces[labels == lab], config.min_half_extent, config.ambiguity_ratio))
+    parts = part_faces(faces, labels)
+    rows = [fit_pca_cuboid(vertices, f, config.min_half_extent, config.ambiguity_ratio) for f in parts]
     params = keep_largest(np.asarray(rows).reshape(-1, 12), config.max_cuboids)
     return HandleSet("cuboid", params, meta={"method": "pca", "parts": int(len(parts))}), int(len(parts))
 

@@ -37,10 +37,14 @@ from shapehandles.data.cuboids import CuboidFitConfig, fit_part_cuboids, keep_la
 from shapehandles.data.points import shape_points
 from shapehandles.data.sources import Item, load_shape
 from shapehandles.data.sources.base import seeded_split, unit_hash
+from shapehandles.data.superquadrics import SuperquadricFitConfig, fit_part_superquadrics
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import HandleSet, save_handles
 
-HANDLE_KINDS = ("cuboid", "sphere_mesh")
+HANDLE_KINDS = ("cuboid", "superquadric", "sphere_mesh")
+# what each kind of supervision writes into the handle files (and the manifest's handle_type)
+HANDLE_TYPES = {"cuboid": "cuboid", "superquadric": "superquadric", "sphere_mesh": "sphere_triangle"}
+PART_KINDS = ("cuboid", "superquadric")  # fitted per part: they need a part segmentation
 MANIFEST_FORMAT = "shapehandles-dataset/1"
 SPHERE_MESH_STATS = ("num_spheres", "hausdorff", "mean_distance", "met_bound")
 
@@ -50,10 +54,10 @@ class RecordSettings:
     """Everything that changes a record's content (a resumed run must use the same)."""
 
     source: str
-    handles: str = "cuboid"  # "cuboid" (from part segmentations) or "sphere_mesh"
+    handles: str = "cuboid"  # "cuboid" or "superquadric" (from part segmentations), or "sphere_mesh"
     points: int = 1024
     seed: int = 0
-    max_cuboids: int = 30  # the paper keeps the 30 largest boxes by volume
+    max_cuboids: int = 30  # the paper keeps the 30 largest boxes by volume (superquadrics: the same)
     min_spheres: int = 10  # sphere-mesh stopping rule (paper Sec. 4.1)
     max_spheres: int = 40
     hausdorff: float = 0.2
@@ -66,8 +70,8 @@ class RecordSettings:
             raise ShapeHandlesError(f"--points must be at least 1, got {self.points}")
         if self.max_cuboids < 1:
             raise ShapeHandlesError(f"--max-cuboids must be at least 1, got {self.max_cuboids}")
-        if self.handles == "cuboid" and self.source == "shapenet":
-            raise ShapeHandlesError("ShapeNet has no part segmentations: use --handles sphere_mesh (or PartNet for cuboids)")
+        if self.handles in PART_KINDS and self.source == "shapenet":
+            raise ShapeHandlesError(f"ShapeNet has no part segmentations: use --handles sphere_mesh (or PartNet for {self.handles}s)")
 
 
 def item_seed(settings: RecordSettings, shape_id: str) -> int:
@@ -107,25 +111,31 @@ def _sphere_mesh_handles(shape, settings: RecordSettings, seed: int) -> tuple[Ha
     return res.handles, stats
 
 
+def _missing_segmentation(item: Item, handles: str) -> ShapeHandlesError:
+    hint = f" (put one integer per face in {Path(item.path).with_suffix('.seg').name})" if item.source == "folder" else ""
+    return ShapeHandlesError(f"{item.path or item.id}: {handles}s need a part segmentation and this shape has none{hint}")
+
+
 def make_record(item: Item, settings: RecordSettings) -> tuple[HandleSet, np.ndarray]:
     """Load one shape and compute its handles and point cloud (canonical frame)."""
     shape = load_shape(item)
     seed = item_seed(settings, item.id)
     extra: dict[str, Any] = {}
-    if settings.handles == "cuboid":
-        if shape.cuboids is not None:
-            hs = shape.cuboids
-            kept = keep_largest(hs.params, settings.max_cuboids)
-            extra["boxes"] = int(len(hs.params))
-            hs = HandleSet("cuboid", kept, meta=dict(hs.meta))
-        elif shape.labels is not None:
-            hs, _ = fit_part_cuboids(
-                shape.mesh.vertices, shape.mesh.faces, shape.labels,
-                CuboidFitConfig(max_cuboids=settings.max_cuboids),
-            )
+    cuboid_cfg = CuboidFitConfig(max_cuboids=settings.max_cuboids)
+    if settings.handles == "cuboid" and shape.cuboids is not None:
+        hs = shape.cuboids
+        kept = keep_largest(hs.params, settings.max_cuboids)
+        extra["boxes"] = int(len(hs.params))
+        hs = HandleSet("cuboid", kept, meta=dict(hs.meta))
+    elif settings.handles in PART_KINDS:
+        if shape.labels is None:
+            raise _missing_segmentation(item, settings.handles)
+        if settings.handles == "cuboid":
+            hs, _ = fit_part_cuboids(shape.mesh.vertices, shape.mesh.faces, shape.labels, cuboid_cfg)
         else:
-            hint = f" (put one integer per face in {Path(item.path).with_suffix('.seg').name})" if item.source == "folder" else ""
-            raise ShapeHandlesError(f"{item.path or item.id}: cuboids need a part segmentation and this shape has none{hint}")
+            hs, _ = fit_part_superquadrics(
+                shape.mesh.vertices, shape.mesh.faces, shape.labels, SuperquadricFitConfig(cuboid_cfg), seed
+            )
     else:
         hs, extra = _sphere_mesh_handles(shape, settings, seed)
     if len(hs.existing()) == 0:
@@ -271,7 +281,7 @@ def write_manifest(out: Path, items: list[Item], settings: RecordSettings, run: 
         "format": MANIFEST_FORMAT,
         "shapehandles_version": __version__,
         "settings": dataclasses.asdict(settings),
-        "handle_type": "cuboid" if settings.handles == "cuboid" else "sphere_triangle",
+        "handle_type": HANDLE_TYPES[settings.handles],
         "counts": {"total": len(items), "done": len(done), "failed": len(failures),
                    "pending": len(items) - len(done) - len(failures), "handles": handles},
         "by_split": dict(sorted(by_split.items())),

@@ -26,6 +26,7 @@ NUM_PARAMS = 14
 _TINY = 1e-20  # keeps log((q/l)^2) finite (with finite gradients) where a coordinate is 0
 _MIN_HALF = 1e-6  # a zero half-extent divides by this instead (float32 (q/l)^2 stays finite)
 _EPS = 1e-9  # below this |q| the ray direction is undefined; a fixed axis stands in
+_MIN_E = 1e-2  # exponents are clamped here, so that an all-zero row (batch padding) stays finite
 
 
 def exponents(params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -41,7 +42,7 @@ def to_local(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
 def log_inside_outside(q: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
     """``log F(q)`` at local points ``q (..., P, 3)`` -> ``(..., P)`` (a logaddexp of log powers)."""
     l = params[..., None, 3:6].clamp_min(_MIN_HALF)
-    e1, e2 = (e[..., None] for e in exponents(params))
+    e1, e2 = (e[..., None].clamp_min(_MIN_E) for e in exponents(params))
     a = torch.log((q / l).square() + _TINY)  # log (q_i / l_i)^2
     xy = torch.logaddexp(a[..., 0] / e2, a[..., 1] / e2)
     return torch.logaddexp(xy * (e2 / e1), a[..., 2] / e1)
@@ -67,7 +68,7 @@ def signed_distance(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
     ok = n > _EPS
     axis = torch.tensor([1.0, 0.0, 0.0], dtype=q.dtype, device=q.device)
     u = torch.where(ok, q / torch.where(ok, n, torch.ones_like(n)), axis.expand_as(q))
-    rho = torch.exp(-0.5 * exponents(params)[0][..., None] * log_inside_outside(u, params))
+    rho = torch.exp(-0.5 * exponents(params)[0][..., None].clamp_min(_MIN_E) * log_inside_outside(u, params))
     return n[..., 0] - rho
 
 

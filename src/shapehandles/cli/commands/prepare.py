@@ -12,7 +12,7 @@ def main(
     source: tyro.conf.Positional[Literal["psb", "grass", "partnet", "shapenet", "folder", "procedural"]],
     output: Annotated[Path, tyro.conf.arg(aliases=("-o",))],
     root: Path | None = None,
-    handles: Literal["cuboid", "sphere_mesh"] = "cuboid",
+    handles: Literal["cuboid", "superquadric", "sphere_mesh"] = "cuboid",
     points: int = 1024,
     workers: int = 1,
     shard: str | None = None,
@@ -32,14 +32,15 @@ def main(
         output: the dataset folder to write (or resume).
         root: the source's data: the PSB folder, the GRASS .mat file, PartNet's data_v0, a ShapeNetCore
             folder, or your folder of meshes. PSB and GRASS default to $SHAPEHANDLES_DATA (../shared/data).
-        handles: the supervision: PCA cuboids from part segmentations, or adaptive sphere-meshes.
+        handles: the supervision: PCA cuboids or superquadrics (PCA cuboids refined to the parts' surfaces)
+            from part segmentations, or adaptive sphere-meshes.
         points: surface points per shape (the networks use 1024).
         workers: local worker processes.
         shard: i/n (0 <= i < n): process every n-th shape starting at the i-th, e.g. a job-array index.
         count: procedural shapes to generate.
         seed: the seed of everything random (procedural shapes, samples, the seeded split).
         categories: only these categories (procedural: which ones to generate).
-        max_cuboids: keep at most this many cuboids per shape, the largest by volume (the paper: 30).
+        max_cuboids: keep at most this many cuboids (or superquadrics) per shape, the largest by volume (the paper: 30).
         limit: only the first N shapes of the (category-filtered) listing, e.g. for a quick try.
         quiet: no progress bar.
     """
