@@ -187,3 +187,21 @@ def test_sphere_triangle_gizmos_and_radius_slider(browser, tmp_path):
         page.close()
     finally:
         editor.close()
+
+
+def test_superquadric_pose_gizmo_and_exponent_slider(browser, tmp_path):
+    hs = HandleSet("superquadric", np.array([[0, 0, 0, 0.4, 0.2, 0.3, 1, 0, 0, 0, 1, 0, 0.5, 1.0]]))
+    editor = _start(tmp_path, hs)
+    try:
+        page, blocked = _open(browser, editor)
+        _select(page, 0)
+        _wait(lambda: len(editor._gizmos) == 1, "one pose gizmo")
+        _set_slider(page, "shape e2 (in xy)", 0.3)
+        _wait(lambda: editor.state.handles.params[0, 13] == 0.3, "the exponent edit to reach the server")
+        page.get_by_role("button", name="Save").click()
+        _wait(lambda: (tmp_path / "out.json").exists(), "Save to write the file")
+        assert np.allclose(load_handles(tmp_path / "out.json").params[0], [*hs.params[0, :13], 0.3])
+        assert blocked == []
+        page.close()
+    finally:
+        editor.close()

@@ -184,3 +184,22 @@ def test_saved_file_round_trips_through_the_editor(tmp_path):
     s.set_radius(0, 0, 0.3)
     again = EditorState(load_handles(s.save()), tmp_path / "out2.json")
     assert np.array_equal(again.handles.params, s.handles.params)
+
+
+def test_superquadric_exponent_edits_clamp_refuse_and_undo():
+    rows = [[0, 0, 0, 0.4, 0.2, 0.3, 1, 0, 0, 0, 1, 0, 0.5, 1.0]]
+    s = EditorState(HandleSet("superquadric", np.array(rows, dtype=float)), "unused.json")
+    s.set_exponent(0, 0, 1.5)
+    s.set_exponent(0, 1, 7.0)  # clamped to the top of the range
+    assert s.handles.params[0, 12:14].tolist() == [1.5, 2.0]
+    assert s.handles.params[0, :12].tolist() == rows[0][:12]  # pose and sizes untouched
+    s.set_exponent(0, 1, -1.0)
+    assert s.handles.params[0, 13] == 0.1
+    for bad in ((0, 2, 1.0), (0, 0, float("nan"))):
+        with pytest.raises(ShapeHandlesError):
+            s.set_exponent(*bad)
+    with pytest.raises(ShapeHandlesError, match="needs superquadric"):
+        EditorState(_cuboids(), "unused.json").set_exponent(0, 0, 1.0)
+    while s.undo():
+        pass
+    assert s.handles.params[0].tolist() == rows[0]

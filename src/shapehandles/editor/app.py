@@ -2,8 +2,8 @@
 
 The scene shows every existing handle as a coloured mesh (canonical frame, +Y up). Click a
 handle (or pick it in the "Handle" list) to select it: a cuboid or superquadric gets a
-move/rotate gizmo and half-extent sliders, a sphere-triangle one move gizmo per sphere and
-radius sliders. With a VAE checkpoint, "Adapt rest of shape" re-fits the whole set to the
+move/rotate gizmo and half-extent sliders (a superquadric also its two exponents), a
+sphere-triangle one move gizmo per sphere and radius sliders. With a VAE checkpoint, "Adapt rest of shape" re-fits the whole set to the
 edits (paper Eq. 7) and "Sample" / "Complete from selected" call the other latent-space
 applications.
 """
@@ -22,6 +22,7 @@ import numpy as np
 from shapehandles.editor.actions import ModelActions
 from shapehandles.editor.state import (
     BOX_LAYOUT_TYPES,
+    EXPONENT_RANGE,
     MIN_SIZE,
     EditorState,
     cuboid_pose,
@@ -142,6 +143,10 @@ class Editor:
                 for axis, name in enumerate("xyz"):
                     s = gui.add_slider(f"half-extent {name}", MIN_SIZE, max(1.0, 2 * p[3 + axis]), 0.005, float(p[3 + axis]))
                     s.on_update(self._on_slider(lambda v, axis=axis: self._set_half_extent(i, axis, v)))
+                if self.state.handles.type == "superquadric":
+                    for k, name in enumerate(("e1 (along z)", "e2 (in xy)")):
+                        s = gui.add_slider(f"shape {name}", *EXPONENT_RANGE, 0.01, float(p[12 + k]))
+                        s.on_update(self._on_slider(lambda v, k=k: self.state.set_exponent(i, k, v)))
             else:
                 for k, c in enumerate(sphere_centres(p)):
                     g = scene.add_transform_controls(

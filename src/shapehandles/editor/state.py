@@ -26,6 +26,7 @@ from shapehandles.handle_file import EXISTS, HandleSet, save_handles
 BOX_LAYOUT_TYPES = ("cuboid", "superquadric")  # c, l, r1, r2 first: edited by pose and half-extents
 EDITABLE_TYPES = (*BOX_LAYOUT_TYPES, "sphere_triangle")
 MIN_SIZE = 1e-3  # smallest half-extent / radius an edit may set
+EXPONENT_RANGE = (0.1, 2.0)  # what a superquadric exponent edit may set (files allow (0, 2])
 
 
 # --- conversions between handle parameters and gizmo poses ------------------------------
@@ -180,6 +181,17 @@ class EditorState:
         with self.lock:
             p = self._check(index, BOX_LAYOUT_TYPES)
             self._edit(("size", index), index, cuboid_with_half_extents(p, half_extents))
+
+    def set_exponent(self, index: int, k: int, value: float) -> None:
+        """Set superquadric ``index``'s shape exponent ``k`` (0: ``e1``, along local z; 1: ``e2``, in
+        the local xy plane), clamped to :data:`EXPONENT_RANGE`."""
+        with self.lock:
+            p = self._check(index, ("superquadric",))
+            if k not in (0, 1):
+                raise ShapeHandlesError(f"a superquadric has exponents 0 (e1) and 1 (e2), not {k}")
+            out = p.copy()
+            out[12 + k] = np.clip(_finite([value], 1, "superquadric exponent")[0], *EXPONENT_RANGE)
+            self._edit(("exponent", index, k), index, out)
 
     def set_centre(self, index: int, k: int, position) -> None:
         """Move sphere ``k`` (0, 1, 2) of sphere-triangle ``index``."""
