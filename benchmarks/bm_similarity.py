@@ -3,7 +3,7 @@
 Batch 32, 30 generated x 30 target handles, 64 probes (the paper's sizes). The loss is
 ``L_rec = P + C`` (eq. 3-5) from handle parameters (leaves with gradients) and existence
 probabilities; the network's output map is not timed. Three implementations, timed in the
-same run: the fused CPU kernels that training uses (:mod:`shapehandles.fused_losses`), the
+same run: the fused CPU kernels (:mod:`shapehandles.fused_losses`, training's `--fused-loss`), the
 tensor path they are checked against (:func:`shapehandles.losses.pairwise` + ``reconstruction``),
 and the paper's equations as Python loops. The ratios are what to read on a noisy machine.
 Target: <= 1 ms per batch on a 2-core CPU.

@@ -33,16 +33,22 @@ def _rms(points: np.ndarray, params: np.ndarray) -> float:
     return float(d.square().mean().sqrt())
 
 
-@pytest.mark.parametrize("e", [(1.0, 1.0), (0.2, 0.2), (0.5, 1.4)])
+@pytest.mark.parametrize("e", [(1.0, 1.0), (0.2, 0.2), (0.5, 1.4), (0.1, 1.9)])
 def test_fit_recovers_sizes_and_exponents(e):
-    """Sizes sorted (so the PCA axes are the superquadric's own, e1 staying on local z), posed."""
+    """A posed superquadric whose e1 axis (local z) is *not* PCA's last axis: the fit must pick
+    it. Axes may come out relabelled where the shape allows (x <-> y always; any axis when
+    e1 = e2), so sizes are compared as a set and the surface by its radial error."""
     R = _rotation(7)
-    true = np.concatenate([[0.1, -0.2, 0.05], [0.5, 0.3, 0.2], R[:, 0], R[:, 1], e])
+    true = np.concatenate([[0.1, -0.2, 0.05], [0.5, 0.2, 0.3], R[:, 0], R[:, 1], e])
     v, f = SUPERQUADRIC.mesh(true)
-    fit = fit_superquadric(SUPERQUADRIC.sample_surface(true, 1000, seed=1), fit_pca_cuboid(v, f))
-    np.testing.assert_allclose(fit[3:6], true[3:6], rtol=SIZE_TOL)
+    pts = SUPERQUADRIC.sample_surface(true, 1000, seed=1)
+    fit = fit_superquadric(pts, fit_pca_cuboid(v, f))
+    np.testing.assert_allclose(np.sort(fit[3:6]), np.sort(true[3:6]), rtol=SIZE_TOL)
     np.testing.assert_allclose(fit[12:], true[12:], atol=E_TOL)
     np.testing.assert_allclose(fit[:3], true[:3], atol=0.01)
+    assert _rms(pts, fit) < 0.005
+    if e[0] != e[1]:
+        assert abs(fit[5] - true[5]) < SIZE_TOL * true[5]  # local z kept its size: the e1 axis was found
 
 
 def test_fit_of_a_box_beats_the_inscribed_ellipsoid_and_is_deterministic():

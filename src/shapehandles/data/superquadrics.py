@@ -1,7 +1,8 @@
 """Superquadrics from part segmentations: each part's PCA cuboid, refined to its surface.
 
-A part's PCA box (:mod:`shapehandles.data.cuboids`) fixes the rotation and the starting
-centre and sizes; the starting exponents are the best pair of a small grid. A few
+A part's PCA box (:mod:`shapehandles.data.cuboids`) fixes the axes and the starting centre
+and sizes; which axis is local z (the one ``e1`` shapes) and the starting exponents are the
+best of its three axes times a small grid of exponent pairs. A few
 deterministic float64 L-BFGS iterations then minimise the mean squared radial distance
 (:func:`shapehandles.kernels.superquadric.signed_distance`) of the part's surface samples
 over the centre, the half-extents (``l0 * exp(s)``, always positive) and the exponents
@@ -19,6 +20,7 @@ import torch
 from shapehandles.data.cuboids import CuboidFitConfig, fit_pca_cuboid, keep_largest, part_faces
 from shapehandles.handle_file import HandleSet
 from shapehandles.handles import sample_triangles
+from shapehandles.kernels import cuboid
 from shapehandles.kernels import superquadric as sq
 
 MIN_E, MAX_E = 0.1, 1.9
@@ -31,29 +33,42 @@ class SuperquadricFitConfig:
 
     cuboids: CuboidFitConfig = CuboidFitConfig()  # max_cuboids bounds the superquadrics kept too
     samples: int = 1000  # surface samples per part
-    steps: int = 20  # L-BFGS iterations per part
+    steps: int = 40  # L-BFGS iterations per part (20 leave e off by up to 0.1)
 
 
 def _logit_e(e: torch.Tensor) -> torch.Tensor:
     return torch.logit((e - MIN_E) / (MAX_E - MIN_E))
 
 
-def _start_exponents(points: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
-    """The ``START_E`` pair of least radial error for ``box``'s sizes: one batched evaluation,
-    so L-BFGS starts near a box (or a sphere) rather than crawling there from ``e = 1``."""
+def _axis_choices(box: torch.Tensor) -> torch.Tensor:
+    """The box ``(12,)`` with its axes cycled, ``(3, 12)``: the same box, but each of its axes
+    in turn plays local z, the axis ``e1`` shapes (PCA's order says nothing about that)."""
+    _, l, R = cuboid.split(box)
+    rows = []
+    for k in range(3):
+        order = [(k + i) % 3 for i in range(3)]  # a cyclic shift keeps the frame right-handed
+        rows.append(torch.cat([box[:3], l[order], R[:, order[0]], R[:, order[1]]]))
+    return torch.stack(rows)
+
+
+def _start(points: torch.Tensor, box: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The axis choice and ``START_E`` pair of least radial error: one batched evaluation, so
+    L-BFGS starts near the right shape rather than crawling there from ``e = 1``."""
     grid = torch.tensor(START_E, dtype=torch.float64)
     e = torch.cartesian_prod(grid, grid)
-    cand = torch.cat([box.expand(len(e), 12), e], dim=-1)
-    return e[sq.signed_distance(points, cand[:, None]).square().mean(-1).argmin()]
+    boxes = _axis_choices(box)
+    cand = torch.cat([boxes.repeat_interleave(len(e), 0), e.repeat(len(boxes), 1)], dim=-1)
+    best = int(sq.signed_distance(points, cand[:, None]).square().mean(-1).argmin())
+    return boxes[best // len(e)], e[best % len(e)]
 
 
-def fit_superquadric(points: np.ndarray, init_cuboid: np.ndarray, steps: int = 20) -> np.ndarray:
-    """The superquadric ``(14,)`` with ``init_cuboid``'s rotation of least mean squared radial
-    distance to ``points (N, 3)`` (see the module docstring)."""
+def fit_superquadric(points: np.ndarray, init_cuboid: np.ndarray, steps: int = 40) -> np.ndarray:
+    """The superquadric ``(14,)`` with ``init_cuboid``'s axes (one of them as local z) of least
+    mean squared radial distance to ``points (N, 3)`` (see the module docstring)."""
     p = torch.as_tensor(np.asarray(points), dtype=torch.float64)
-    box = torch.as_tensor(np.asarray(init_cuboid), dtype=torch.float64)
     with torch.no_grad():
-        t0 = _logit_e(_start_exponents(p, box))
+        box, e0 = _start(p, torch.as_tensor(np.asarray(init_cuboid), dtype=torch.float64))
+        t0 = _logit_e(e0)
     x = torch.cat([torch.zeros(6, dtype=torch.float64), t0]).requires_grad_()  # centre shift, log scales, logits
 
     def params() -> torch.Tensor:
