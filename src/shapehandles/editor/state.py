@@ -4,8 +4,8 @@ Every browser action goes through :class:`EditorState`, so the logic is testable
 own and the viser wiring (:mod:`shapehandles.editor.app`) only moves values between
 widgets and this object. Cuboids are edited as a pose (centre + rotation, which a gizmo
 gives as a position and a ``wxyz`` quaternion) plus half-extents, and so are superquadrics
-(their first 12 parameters are a cuboid's; the exponents stay); sphere-triangles as three
-sphere centres plus three radii. Coordinates are the file's canonical frame.
+(their first 12 parameters are a cuboid's), plus their two shape exponents; sphere-triangles as
+three sphere centres plus three radii. Coordinates are the file's canonical frame.
 """
 
 from __future__ import annotations
