@@ -11,6 +11,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from shapehandles.models.fused_pool import linear_bn_relu_max
+
 
 def mlp(widths: list[int], final_activation: bool = True) -> nn.Sequential:
     """``Linear -> BatchNorm1d -> ReLU`` for each consecutive pair of ``widths``."""
@@ -29,13 +31,18 @@ class PointNetEncoder(nn.Module):
     as in PointNet's vanilla encoder) followed by a max over the elements.
     """
 
-    def __init__(self, in_dim: int = 3, out_dim: int = 1024, widths: tuple[int, ...] = (64, 128)):
+    def __init__(self, in_dim: int = 3, out_dim: int = 1024, widths: tuple[int, ...] = (64, 128), fused: bool = True):
         super().__init__()
         self.in_dim, self.out_dim = in_dim, out_dim
         self.features = mlp([in_dim, *widths, out_dim])
+        self.fused = fused  # the fused last block for unmasked input (same values, far less memory traffic)
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         b, p, _ = x.shape
+        if mask is None and self.fused:
+            *head, linear, bn, _relu = self.features
+            f = nn.Sequential(*head)(x.reshape(b * p, -1)).reshape(b, p, -1)
+            return linear_bn_relu_max(f, linear, bn)
         if mask is None:
             f = self.features(x.reshape(b * p, -1)).reshape(b, p, -1)
             return f.max(dim=1).values
