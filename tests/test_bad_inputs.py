@@ -29,6 +29,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("bad")
     f: dict[str, Path] = {}
     f["good"] = save_handles(HandleSet("cuboid", np.array([BOX, [0.4, 0.3, 0, 0.1, 0.2, 0.1, 1, 1, 0, 0, 0, 1]])), d / "good.json")
+    f["none_exist"] = save_handles(HandleSet("cuboid", np.array([BOX]), np.array([0.1])), d / "none_exist.json")
     f["empty"] = d / "empty.json"
     f["empty"].write_text("")
     for name, obj in {
@@ -91,6 +92,8 @@ CASES = [
     ("export: output under a file (unwritable)", ["export", "{good}", "-o", "{good}/x3.glb"], ["x3.glb"], None),
     ("render: random bytes .obj", ["render", "{good}", "{random_obj}", "-o", "{d}/r1.png"], ["random.obj"], "r1.png"),
     ("render: NaN handle file", ["render", "{nan}", "-o", "{d}/r2.png"], ["nan"], "r2.png"),
+    ("render: no existing handle", ["render", "{none_exist}", "-o", "{d}/r3.png"], ["no existing handle"], "r3.png"),
+    ("export: output is the input", ["export", "{good}", "-o", "{good}"], [".glb", "good.json"], None),
     ("fit-cuboids: mesh with NaN vertices", ["fit-cuboids", "{nan_obj}", "--segmentation", "{seg_short}", "-o", "{d}/f1.json"], ["nan"], "f1.json"),
     ("fit-cuboids: segmentation of the wrong length", ["fit-cuboids", "{tetra_off}", "--segmentation", "{seg_short}", "-o", "{d}/f2.json"], ["short.seg"], "f2.json"),
     ("fit-cuboids: faces past the vertex list", ["fit-cuboids", "{past_off}", "--segmentation", "{seg_short}", "-o", "{d}/f3.json"], ["past.off"], "f3.json"),
@@ -101,6 +104,7 @@ CASES = [
     ("parse: truncated checkpoint", ["parse", "{tetra_off}", "--checkpoint", "{truncated_ckpt}", "-o", "{d}/p2.json"], ["truncated.safetensors"], "p2.json"),
     ("parse: checkpoint of another preset", ["parse", "{tetra_off}", "--checkpoint", "{vae_ckpt}", "-o", "{d}/p3.json"], ["vae"], "p3.json"),
     ("parse: missing mesh", ["parse", "{d}/nope.obj", "--checkpoint", "{parser_ckpt}", "-o", "{d}/p4.json"], ["nope.obj"], "p4.json"),
+    ("parse: output onto its mesh", ["parse", "{tetra_off}", "--checkpoint", "{parser_ckpt}", "-o", "{tetra_off}"], [".json", "tetra.off"], None),
     ("sample: parser checkpoint", ["sample", "--checkpoint", "{parser_ckpt}", "-n", "2", "-o", "{d}/samples1"], ["parser"], "samples1"),
     ("sample: truncated checkpoint", ["sample", "--checkpoint", "{truncated_ckpt}", "-n", "2", "-o", "{d}/samples2"], ["truncated.safetensors"], "samples2"),
     ("complete: negative size", ["complete", "--checkpoint", "{vae_ckpt}", "{negative_size}", "-o", "{d}/c1"], ["negative size"], "c1"),
@@ -108,7 +112,9 @@ CASES = [
     ("interpolate: empty handle file", ["interpolate", "--checkpoint", "{vae_ckpt}", "{empty}", "{good}", "-o", "{d}/i1"], ["empty"], "i1"),
     ("iou: random bytes as ground truth", ["iou", "{good}", "{random_obj}"], ["random.obj"], None),
     ("evaluate: missing prediction folder", ["evaluate", "--pred", "{d}/nopred", "--gt", "{good}"], ["nopred"], None),
+    ("evaluate: report that is not .json", ["evaluate", "--pred", "{good}", "--gt", "{good}", "--out", "{d}/rep.md"], [".json", "rep.md"], "rep.md"),
     ("train: missing data folder", ["train", "--no-progress", "cuboid-ae", "--data", "{d}/nodata", "-o", "{d}/t1"], ["nodata"], "t1"),
+    ("train: a folder that holds a run", ["train", "--no-progress", "cuboid-ae", "--data", "{data}", "-o", "{d}/parser"], ["--overwrite"], None),
     ("train: resume without a checkpoint", ["train", "--no-progress", "--resume", "cuboid-ae", "--data", "{data}", "-o", "{d}/t2"], ["checkpoint"], "t2/checkpoint.safetensors"),
     ("prepare: missing root", ["prepare", "folder", "--root", "{d}/nomeshes", "-o", "{d}/prep1", "--quiet"], ["nomeshes"], "prep1/manifest.json"),
     ("editor: missing handle file", ["editor", "{d}/missing.json"], ["missing.json"], None),

@@ -129,7 +129,7 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
     with pytest.raises(ShapeHandlesError, match="not found"):
         load_source(tmp_path / "missing.npy")
     np.save(tmp_path / "bad.npy", np.zeros((5, 2)))
-    with pytest.raises(ShapeHandlesError, match=r"\(N, 3\)"):
+    with pytest.raises(ShapeHandlesError, match="at least 3 columns"):
         load_source(tmp_path / "bad.npy")
 
 

@@ -1,14 +1,17 @@
 """Writing an application's results into a folder: handle files, GLB meshes, a figure, metrics.
 
-Every file is written atomically. A decoded set with no existing handle still gets its handle
-file (it records the existence values) but no mesh; ``metrics.json`` says so.
+Every file is written atomically, and :func:`results_folder` makes the whole folder of
+results one step: it is built in a staging folder and lands complete, or (a full disk, an
+error, Ctrl-C) not at all. A decoded set with no existing handle still gets its handle file
+(it records the existence values) but no mesh; ``metrics.json`` says so.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +34,21 @@ def load_model(checkpoint: str | os.PathLike, what: str) -> Any:
             pass
     require_generative(model, what)
     return model
+
+
+@contextlib.contextmanager
+def results_folder(out: Path, inputs: Iterable[str | os.PathLike | None] = ()) -> Iterator[Path]:
+    """Yield a staging folder for the results; its files land in ``out`` together on success.
+
+    Files of ``out`` with other names are kept; a result that would replace one of ``inputs``
+    (say ``edit OUT/result.json ... -o OUT``) is refused before anything moves.
+    """
+    from shapehandles.cli.guards import refuse_overwriting_inputs
+
+    ins = list(inputs)
+    with atomic.atomic_folder(out) as stage:
+        yield stage
+        refuse_overwriting_inputs(Path(out), [f.name for f in stage.iterdir()], ins)
 
 
 def write_sets(out: Path, sets: Sequence[HandleSet], prefix: str, meshes: bool = True) -> list[dict[str, Any]]:

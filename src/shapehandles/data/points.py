@@ -72,7 +72,9 @@ POINT_SUFFIXES = (".npy", ".xyz", ".txt", ".ply")
 def read_point_file(path: str | os.PathLike) -> np.ndarray | None:
     """A point cloud ``(N, 3)`` float64 from ``.npy`` / ``.xyz`` / ``.txt`` / a faceless ``.ply``,
     in the file's own coordinates; ``None`` when the file is a mesh (any other suffix, or a PLY
-    with faces). Unreadable or malformed point files raise one clear error."""
+    with faces). One rule for every format: a row per point, at least 3 columns, the first
+    three are x y z and further ones (normals, colours) are dropped. Unreadable or malformed
+    point files raise one clear error."""
     p = Path(path)
     if not p.exists():
         raise ShapeHandlesError(f"input not found: {p}")
@@ -97,7 +99,10 @@ def read_point_file(path: str | os.PathLike) -> np.ndarray | None:
     else:
         return None
     if pts.ndim != 2 or pts.shape[1] < 3 or len(pts) == 0 or not np.issubdtype(pts.dtype, np.number):
-        raise ShapeHandlesError(f"{p}: a point cloud must be a numeric (N, 3) array, got {pts.dtype} {pts.shape}")
+        raise ShapeHandlesError(
+            f"{p}: a point cloud needs a numeric row per point with at least 3 columns (x y z, further columns "
+            f"ignored), got {pts.dtype} {pts.shape}"
+        )
     return np.asarray(pts[:, :3], dtype=np.float64)
 
 

@@ -78,10 +78,12 @@ def evaluate_pair(pred: HandleSet, gt: Shape, protocol: Protocol = PROTOCOL, sur
 
 @dataclass
 class Pairing:
-    """Matched ``(id, prediction, ground truth)`` files and the ground truths left unmatched."""
+    """Matched ``(id, prediction, ground truth)`` files, the ground truths left unmatched, and
+    (``evaluate(..., keep_going=True)``) the pairs that could not be scored, with the reason."""
 
     pairs: list[tuple[str, Path, Path]]
     unmatched_gt: list[str] = field(default_factory=list)
+    failed: list[dict[str, str]] = field(default_factory=list)
 
 
 def _files(root: Path, suffixes: tuple[str, ...], what: str) -> dict[str, Path]:
@@ -119,19 +121,36 @@ def pair_inputs(pred: str | os.PathLike, gt: str | os.PathLike) -> Pairing:
 
 
 def evaluate(
-    pred: str | os.PathLike, gt: str | os.PathLike, protocol: Protocol = PROTOCOL, progress: bool = True
+    pred: str | os.PathLike,
+    gt: str | os.PathLike,
+    protocol: Protocol = PROTOCOL,
+    progress: bool = True,
+    keep_going: bool = False,
 ) -> tuple[list[dict[str, Any]], Pairing]:
-    """Score every matched pair; rows carry id, category, file paths and the metrics."""
+    """Score every matched pair; rows carry id, category, file paths and the metrics.
+
+    A bad file (unreadable, malformed, an empty ground truth) raises, or with ``keep_going``
+    is recorded in ``pairing.failed`` (id, files, error) while the other pairs are scored.
+    """
     from tqdm import tqdm
 
     pairing = pair_inputs(pred, gt)
     rows = []
     bar = tqdm(pairing.pairs, desc="evaluate", unit="shape", file=sys.stderr, disable=not progress or len(pairing.pairs) < 2)
     for key, p, g in bar:
-        pred_set = load_handles(p)
-        gt_shape = load_shape(g)
-        cat = pred_set.meta.get("category", gt_shape.category)
-        row = {"id": key, "category": str(cat) if cat is not None else None, "pred": str(p), "gt": str(g)}
-        row.update(evaluate_pair(pred_set, gt_shape, protocol))
-        rows.append(row)
+        try:
+            rows.append(_score(key, p, g, protocol))
+        except ShapeHandlesError as e:
+            if not keep_going:
+                raise
+            pairing.failed.append({"id": key, "pred": str(p), "gt": str(g), "error": str(e)})
     return rows, pairing
+
+
+def _score(key: str, p: Path, g: Path, protocol: Protocol) -> dict[str, Any]:
+    pred_set = load_handles(p)
+    gt_shape = load_shape(g)
+    cat = pred_set.meta.get("category", gt_shape.category)
+    row = {"id": key, "category": str(cat) if cat is not None else None, "pred": str(p), "gt": str(g)}
+    row.update(evaluate_pair(pred_set, gt_shape, protocol))
+    return row

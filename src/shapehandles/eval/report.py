@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from shapehandles import atomic
+from shapehandles.errors import ShapeHandlesError
 from shapehandles.eval.protocol import PROTOCOL, Protocol
 
 METRICS = ("iou", "voxel_iou", "chamfer_l1", "chamfer_l2", "fscore", "handles", "eval_seconds", "method_seconds")
@@ -78,7 +79,15 @@ def clean_json(x: Any) -> Any:
     return x
 
 
-def build_report(rows: list[dict[str, Any]], pred: str, gt: str, unmatched_gt: list[str], protocol: Protocol = PROTOCOL) -> dict[str, Any]:
+def build_report(
+    rows: list[dict[str, Any]],
+    pred: str,
+    gt: str,
+    unmatched_gt: list[str],
+    protocol: Protocol = PROTOCOL,
+    failed: list[dict[str, str]] | None = None,
+) -> dict[str, Any]:
+    """The report; ``failed`` lists the pairs that could not be scored (id, files, error)."""
     return clean_json(
         {
             "protocol": {"name": protocol.name(), **protocol.__dict__},
@@ -87,6 +96,7 @@ def build_report(rows: list[dict[str, Any]], pred: str, gt: str, unmatched_gt: l
             "pred": pred,
             "gt": gt,
             "unmatched_gt": unmatched_gt,
+            "failed": failed or [],
             "categories": summarise(rows),
             "rows": rows,
         }
@@ -123,12 +133,18 @@ def markdown(report: dict[str, Any]) -> str:
     empty = sum(s["empty"] for n, s in cats.items() if n != ALL)
     if empty:
         lines.append(f"{empty} prediction(s) had no existing handle: IoU 0, left out of the Chamfer means.")
+    failed = report.get("failed") or []
+    if failed:
+        lines.append(f"{len(failed)} pair(s) could not be scored and are not in the means:")
+        lines += [f"- {f['pred']} vs {f['gt']}: {' '.join(f['error'].split())}" for f in failed]
     return "\n".join(lines) + "\n"
 
 
 def write_report(report: dict[str, Any], path: str | os.PathLike) -> tuple[Path, Path]:
     """Write ``path`` (JSON) and the Markdown table beside it (same stem, ``.md``), atomically."""
     p = Path(path)
+    if p.suffix.lower() != ".json":
+        raise ShapeHandlesError(f"report {p} must be a .json file (the Markdown table goes beside it as .md)")
     md = p.with_suffix(".md")
     atomic.write_text(p, json.dumps(report, indent=1) + "\n")
     atomic.write_text(md, markdown(report))

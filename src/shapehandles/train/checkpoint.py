@@ -63,6 +63,26 @@ def resolve(path: str | os.PathLike) -> Path:
     return p
 
 
+def check_run_folder(out: Path, data: Path | None, resume: bool, overwrite: bool) -> None:
+    """Refuse to start a run that would silently replace another one, or write into its dataset.
+
+    A folder holding a checkpoint is continued (``resume``) or replaced (``overwrite``), never
+    replaced by default. It reads files only, so every rank can call it before the process
+    group forms: a refusal stops each rank on its own, with nothing written.
+    """
+    from shapehandles.cli.guards import same_path
+
+    if resume and overwrite:
+        raise ShapeHandlesError("--resume continues the run in the folder and --overwrite replaces it: give one")
+    if data is not None and same_path(out, data):
+        raise ShapeHandlesError(f"run folder {out} is the dataset folder --data {data}: choose another -o")
+    ckpt = Path(out) / FILENAME
+    if not resume and not overwrite and ckpt.exists():
+        raise ShapeHandlesError(
+            f"{out} already holds a run ({ckpt.name}): pass --resume to continue it or --overwrite to replace it"
+        )
+
+
 def optimizer_tensors(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Adam's per-parameter tensors keyed ``optim/<i>/<name>``, and its JSON-able hyper-parameters."""
     sd = opt.state_dict()

@@ -33,6 +33,8 @@ from shapehandles.train.config import TrainConfig
 from shapehandles.train.data import ShapeDataset, ShapeStream, open_dataset, seed_of, type_name
 from shapehandles.train.distributed import DistContext, setup
 
+LOSS_CURVE = "loss_curve.png"
+
 
 def build_model(config: TrainConfig) -> HandleModel:
     """The network a config describes, initialised from its seed (the global RNG is left as it was)."""
@@ -161,8 +163,9 @@ class Trainer:
             atomic.write_text(self.out / "config.json", self.config.dumps())
             if self._resume_ckpt is not None:
                 metrics.truncate(self.metrics_path, self.state.step)
-            elif self.metrics_path.exists():
-                self.metrics_path.unlink()
+            else:  # a fresh start: nothing of a replaced run may stay beside the new config
+                for stale in (self.metrics_path, self.ckpt_path, self.out / LOSS_CURVE):
+                    stale.unlink(missing_ok=True)
         if self.progress:
             from tqdm import tqdm
 
@@ -182,7 +185,7 @@ class Trainer:
             rows = metrics.read(self.metrics_path)
             if rows:
                 cfg = self.config
-                metrics.plot(rows, self.out / "loss_curve.png", f"{cfg.preset}: {cfg.kind}, {cfg.schedule}")
+                metrics.plot(rows, self.out / LOSS_CURVE, f"{cfg.preset}: {cfg.kind}, {cfg.schedule}")
             if self.state.complete and self.existing_handles() == 0:
                 print(
                     f"shapehandles: warning: {self.out}: the trained model switches off every handle (existence"
@@ -252,11 +255,16 @@ class Trainer:
                 self._bar.set_postfix({"stage": stage, **{k[:4]: f"{v:.4g}" for k, v in values.items()}})
 
 
-def run(config: TrainConfig, progress: bool = True, resume: bool = False) -> Path:
-    """Train ``config`` (under torchrun too) and return the run folder holding the checkpoint."""
+def run(config: TrainConfig, progress: bool = True, resume: bool = False, overwrite: bool = False) -> Path:
+    """Train ``config`` (under torchrun too) and return the run folder holding the checkpoint.
+
+    A run folder that already holds a checkpoint needs ``resume`` (continue it) or
+    ``overwrite`` (replace it); the check runs on every rank before the process group forms.
+    """
     config = dataclasses.replace(config).validate()
     if config.out is None:
         raise ShapeHandlesError("no run folder given: pass -o RUN_DIR (config.out)")
+    ckpt_io.check_run_folder(config.out, config.data, resume, overwrite)
     ctx = setup(config.device)
     try:
         dataset = open_dataset(config.data, config.split, config.handle_type)

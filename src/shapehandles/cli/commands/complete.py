@@ -42,25 +42,28 @@ def main(
         cell: width and height of one picture in the figure.
     """
     from shapehandles.apps import complete
-    from shapehandles.apps.outputs import load_model, write_figure, write_metrics, write_sets
+    from shapehandles.apps.outputs import load_model, results_folder, write_figure, write_metrics, write_sets
+    from shapehandles.cli.guards import output_folder
     from shapehandles.handle_file import load_handles
     from shapehandles.viz.gallery import completion_figure
     from shapehandles.viz.render import parse_view
 
+    output_folder(output, inputs=(checkpoint, partial))
     parse_view(view)
     given = load_handles(partial)
     model = load_model(checkpoint, "completion")
     cfg = CompleteConfig(gamma, proposals, spread, seed, OptimiserConfig(steps, lr))
     sets = complete(model, given, config=cfg)
-    rows = write_sets(output, sets, "proposal")
     caps = [f"C {h.meta['coverage']:.3g}, {h.meta['existing']} handles" for h in sets]
     fig = completion_figure(given, sets, [h.meta["matches"] for h in sets], caps, cell=cell, view=view)
-    write_figure(output, "completion.png", fig)
     keys = ("coverage", "coverage_start", "match_distance", "objective", "existing", "existence_sum", "start", "seconds")
-    for r, h in zip(rows, sets):
-        r.update({k: h.meta[k] for k in keys})
-    write_metrics(output, {"app": "complete", "checkpoint": checkpoint, "partial": partial, "gamma": gamma,
-                           "steps": steps, "lr": lr, "proposals": rows})
+    with results_folder(output, inputs=(checkpoint, partial)) as stage:
+        rows = write_sets(stage, sets, "proposal")
+        write_figure(stage, "completion.png", fig)
+        for r, h in zip(rows, sets):
+            r.update({k: h.meta[k] for k in keys})
+        write_metrics(stage, {"app": "complete", "checkpoint": checkpoint, "partial": partial, "gamma": gamma,
+                              "steps": steps, "lr": lr, "proposals": rows})
     best = sets[0].meta
     print(
         f"wrote {len(sets)} proposals to {output} (completion.png); best: coverage of the given handles "

@@ -37,31 +37,32 @@ def main(
         view: camera of the figure.
         cell: width and height of one picture in the figure.
     """
-    from shapehandles import atomic
     from shapehandles.apps import edit
-    from shapehandles.apps.outputs import load_model, write_figure, write_metrics
+    from shapehandles.apps.outputs import load_model, results_folder, write_figure, write_metrics
+    from shapehandles.cli.guards import output_folder
     from shapehandles.handle_file import load_handles, save_handles
     from shapehandles.viz.export import export_handles
     from shapehandles.viz.gallery import changed_handles, editing_figure
     from shapehandles.viz.render import parse_view
 
+    output_folder(output, inputs=(checkpoint, original, edited))
     parse_view(view)
     ha, hb = load_handles(original).existing(), load_handles(edited).existing()  # indices = existing handles
     model = load_model(checkpoint, "editing")
     result = edit(model, ha, hb, config=EditConfig(gamma, OptimiserConfig(steps, lr)))
-    atomic.ensure_writable_dir(output)
-    save_handles(result, output / "result.json")
-    files = {"handles": "result.json"}
-    if result.meta["existing"] > 0:
-        export_handles(result, output / "result.glb")
-        files["mesh"] = "result.glb"
     changed = changed_handles(ha, hb)
     hi = sorted({result.meta["matches"][i] for i in changed if i < len(result.meta["matches"])})
-    write_figure(output, "editing.png", editing_figure(ha, hb, result, changed, hi, cell=cell, view=view))
     keys = ("coverage", "coverage_start", "match_distance", "latent_shift", "existing", "existence_sum", "seconds")
-    write_metrics(output, {"app": "edit", "checkpoint": checkpoint, "original": original, "edited": edited,
-                           "gamma": gamma, "steps": steps, "lr": lr, "changed_handles": changed,
-                           **files, **{k: result.meta[k] for k in keys}})
+    with results_folder(output, inputs=(checkpoint, original, edited)) as stage:
+        save_handles(result, stage / "result.json")
+        files = {"handles": "result.json"}
+        if result.meta["existing"] > 0:
+            export_handles(result, stage / "result.glb")
+            files["mesh"] = "result.glb"
+        write_figure(stage, "editing.png", editing_figure(ha, hb, result, changed, hi, cell=cell, view=view))
+        write_metrics(stage, {"app": "edit", "checkpoint": checkpoint, "original": original, "edited": edited,
+                              "gamma": gamma, "steps": steps, "lr": lr, "changed_handles": changed,
+                              **files, **{k: result.meta[k] for k in keys}})
     m = result.meta
     print(
         f"wrote {output}/result.json (editing.png); coverage of the edit {m['coverage_start']:.4g} -> {m['coverage']:.4g}, "

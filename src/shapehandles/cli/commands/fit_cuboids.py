@@ -19,12 +19,13 @@ def main(
     Args:
         mesh: a mesh file (OBJ, OFF, PLY, STL, GLB), or a PartNet shape folder (objs/ and
             result_after_merging.json; then no --segmentation is needed).
-        output: the handle file to write (shapehandles/1, canonical frame of MESH).
+        output: the handle file to write (.json, shapehandles/1, canonical frame of MESH).
         segmentation: a per-face label file (PSB .seg: one integer per face), or a folder of
             per-part meshes in MESH's coordinates (PartNet objs/ with its result_after_merging.json,
             or any folder with one mesh per part).
         max_cuboids: keep this many boxes at most, the largest by volume (the paper: 30).
     """
+    from shapehandles.cli.guards import output_file
     from shapehandles.data.cuboids import CuboidFitConfig, fit_part_cuboids, read_seg
     from shapehandles.data.meshes import load_mesh, mesh_from_arrays
     from shapehandles.data.sources.base import concat_parts
@@ -32,6 +33,7 @@ def main(
     from shapehandles.errors import ShapeHandlesError
     from shapehandles.handle_file import HandleSet, save_handles
 
+    output_file(output, (".json",), inputs=(mesh, segmentation))
     if max_cuboids < 1:
         raise ShapeHandlesError(f"--max-cuboids must be at least 1, got {max_cuboids}")
     config = CuboidFitConfig(max_cuboids=max_cuboids)
@@ -51,7 +53,7 @@ def main(
             v = m.frame.to_canonical(v)  # the parts are in MESH's coordinates
             m = type(m)(v, f, m.frame, m.source)
         else:
-            labels = read_seg(segmentation, len(m.faces))
+            labels = read_seg(segmentation, len(m.faces), m.face_map)
     hs, parts_count = fit_part_cuboids(m.vertices, m.faces, labels, config)
     meta = {**hs.meta, "source_path": str(mesh), "segmentation": str(segmentation) if segmentation else None,
             "kept": int(len(hs.params))}

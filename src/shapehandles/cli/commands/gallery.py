@@ -21,21 +21,21 @@ def main(
 
     Args:
         handles: shapehandles/1 handle files, in grid order (row by row).
-        output: the PNG to write.
+        output: the PNG to write (.png).
         cols: pictures per row (default: a near-square grid).
         cell: width and height of one picture.
         view: camera (see 'shapehandles render --help').
         title: a line of text above the grid.
         captions: write each file's name under its picture.
     """
+    from shapehandles.cli.guards import output_file
     from shapehandles.errors import ShapeHandlesError
     from shapehandles.handle_file import load_handles
     from shapehandles.viz.gallery import handles_grid
     from shapehandles.viz.render import parse_view, save_png
 
+    output_file(output, (".png",), inputs=handles)
     parse_view(view)
-    if output.suffix.lower() != ".png":
-        raise ShapeHandlesError(f"output {output} must be a .png file")
     if cols is not None and cols < 1:
         raise ShapeHandlesError(f"--cols must be at least 1, got {cols}")
     sets = [load_handles(p) for p in handles]

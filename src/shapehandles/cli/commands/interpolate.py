@@ -31,21 +31,25 @@ def main(
         cell: width and height of one picture in the strip.
     """
     from shapehandles.apps import interpolate
-    from shapehandles.apps.outputs import load_model, write_figure, write_metrics, write_sets
+    from shapehandles.apps.outputs import load_model, results_folder, write_figure, write_metrics, write_sets
+    from shapehandles.cli.guards import output_folder
     from shapehandles.handle_file import load_handles
     from shapehandles.viz.gallery import interpolation_strip
     from shapehandles.viz.render import parse_view
 
+    output_folder(output, inputs=(checkpoint, a, b))
     parse_view(view)
     ha = load_handles(a) if a is not None else None
     hb = load_handles(b) if b is not None else None
     model = load_model(checkpoint, "interpolation")
     sets = interpolate(model, ha, hb, steps=steps, seed=seed)
-    rows = write_sets(output, sets, "step")
     alphas = [h.meta["alpha"] for h in sets]
-    write_figure(output, "interpolation.png", interpolation_strip(sets, alphas, cell=cell, view=view))
-    for r, al in zip(rows, alphas):
-        r["alpha"] = al
-    write_metrics(output, {"app": "interpolate", "checkpoint": checkpoint, "a": a, "b": b, "seed": seed, "sets": rows})
+    with results_folder(output, inputs=(checkpoint, a, b)) as stage:
+        rows = write_sets(stage, sets, "step")
+        write_figure(stage, "interpolation.png", interpolation_strip(sets, alphas, cell=cell, view=view))
+        for r, al in zip(rows, alphas):
+            r["alpha"] = al
+        write_metrics(stage, {"app": "interpolate", "checkpoint": checkpoint, "a": a, "b": b, "seed": seed,
+                              "sets": rows})
     counts = " ".join(str(r["existing"]) for r in rows)
     print(f"wrote {steps} sets to {output} (interpolation.png); existing handles along the path: {counts}")

@@ -1,8 +1,10 @@
 """Parse a mesh or point cloud into a handle file with a trained parser checkpoint.
 
 Meshes (.obj .off .stl .glb .gltf, and .ply with faces) are sampled on their surface; point
-clouds are read from .npy (N, 3), .xyz / .txt (whitespace columns x y z ...) or a .ply without
-faces. The handles come back in the input's coordinates through the file's frame.
+clouds are read from .npy, .xyz / .txt (whitespace columns) or a .ply without faces. A point
+array has one row per point and at least 3 columns: the first three are x y z, any further
+ones (normals, colours) are ignored, whatever the format. The handles come back in the
+input's coordinates through the file's frame.
 """
 
 from __future__ import annotations
@@ -25,14 +27,16 @@ def main(
     Args:
         source: a mesh or a point-cloud file.
         checkpoint: a parser checkpoint (``RUN/checkpoint.safetensors`` or the run folder).
-        out: the handle file to write.
+        out: the handle file to write (.json).
         seed: seeds the surface sampling and the resampling to the model's point count.
         num_samples: surface points drawn from a mesh.
     """
-    from shapehandles.handle_file import save_handles
+    from shapehandles.cli.guards import output_file
     from shapehandles.errors import ShapeHandlesError
+    from shapehandles.handle_file import save_handles
     from shapehandles.inference import MIN_POINTS, load_checkpoint, read_points
 
+    output_file(out, (".json",), inputs=(source, checkpoint))
     model = load_checkpoint(checkpoint)
     points = read_points(source, num_samples=num_samples, seed=seed)
     if len(points) < MIN_POINTS:

@@ -23,7 +23,7 @@ def main(
     Args:
         handles: a shapehandles/1 handle file.
         mesh: optional source, brought into the canonical frame: a mesh file (grey) or a point cloud (.npy (N, 3), or .ply without faces).
-        output: the PNG to write.
+        output: the PNG to write (.png).
         size: width and height of the whole picture in pixels.
         view: front, back, side, left, top, bottom, iso, iso-back, or 'AZIMUTH,ELEVATION' in degrees.
         layout: 'beside' puts the source left of the handles (each half the width); 'overlay' draws them together.
@@ -32,15 +32,16 @@ def main(
     """
     import numpy as np
 
-    from shapehandles.handle_file import load_handles
+    from shapehandles.cli.guards import output_file
+    from shapehandles.errors import ShapeHandlesError
+    from shapehandles.handle_file import EXISTS, load_handles
     from shapehandles.viz.render import Scene, load_source, parse_view, render_scene, save_png, side_by_side, split_width
 
+    output_file(output, (".png",), inputs=(handles, mesh))
     hs = load_handles(handles)
     parse_view(view)  # fail on a bad view before any work
-    if output.suffix.lower() != ".png":
-        from shapehandles.errors import ShapeHandlesError
-
-        raise ShapeHandlesError(f"output {output} must be a .png file")
+    if not (hs.existence > EXISTS).any():  # as export does: an empty picture would hide the problem
+        raise ShapeHandlesError(f"{handles}: no existing handle (existence > {EXISTS}) to draw")
     w, h = size
     scene = Scene().add_handles(hs)
     if mesh is None:

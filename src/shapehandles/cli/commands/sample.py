@@ -21,7 +21,7 @@ def main(
 
     Args:
         checkpoint: a VAE (or auto-encoder) checkpoint file or run folder.
-        output: the folder to write into (created if missing).
+        output: the folder to write into (created if missing; its results land all together or not at all).
         n: how many sets to sample.
         seed: seed of the codes (the same seed gives the same sets).
         temperature: std of the codes (1 = the prior; smaller = more typical shapes).
@@ -29,15 +29,19 @@ def main(
         cell: width and height of one picture in the grid.
     """
     from shapehandles.apps import sample
-    from shapehandles.apps.outputs import load_model, write_figure, write_metrics, write_sets
+    from shapehandles.apps.outputs import load_model, results_folder, write_figure, write_metrics, write_sets
+    from shapehandles.cli.guards import output_folder
     from shapehandles.viz.gallery import handles_grid
     from shapehandles.viz.render import parse_view
 
+    output_folder(output, inputs=(checkpoint,))
     parse_view(view)
     model = load_model(checkpoint, "sampling")
     sets = sample(model, n, seed=seed, temperature=temperature)
-    rows = write_sets(output, sets, "sample")
-    caps = [f"#{k} ({r['existing']} handles)" for k, r in enumerate(rows)]
-    write_figure(output, "samples.png", handles_grid(sets, caps, cell=cell, view=view))
-    write_metrics(output, {"app": "sample", "checkpoint": checkpoint, "seed": seed, "temperature": temperature, "sets": rows})
+    with results_folder(output, inputs=(checkpoint,)) as stage:
+        rows = write_sets(stage, sets, "sample")
+        caps = [f"#{k} ({r['existing']} handles)" for k, r in enumerate(rows)]
+        write_figure(stage, "samples.png", handles_grid(sets, caps, cell=cell, view=view))
+        write_metrics(stage, {"app": "sample", "checkpoint": checkpoint, "seed": seed, "temperature": temperature,
+                              "sets": rows})
     print(f"wrote {n} samples to {output} (samples.png, sample_*.json/.glb, metrics.json)")

@@ -24,7 +24,7 @@ def main(
 
     Args:
         mesh: a triangle mesh (.obj, .off, .ply, .stl, .glb, .gltf).
-        output: the handle file to write (shapehandles/1 JSON, canonical frame plus the mesh's frame).
+        output: the handle file to write (.json, shapehandles/1, canonical frame plus the mesh's frame).
         min_spheres: fewest sphere-vertices to try.
         max_spheres: most sphere-vertices to try.
         hausdorff: the two-sided Hausdorff bound to meet.
@@ -36,14 +36,23 @@ def main(
     import json
 
     from shapehandles import atomic
+    from shapehandles.cli.guards import output_file, refuse_inputs
     from shapehandles.data.meshes import load_mesh
     from shapehandles.data.spheremesh import compute_sphere_mesh
     from shapehandles.data.spheremesh.export import ply_text
+    from shapehandles.data.spheremesh.progress import Progress
 
-    m = load_mesh(mesh)
-    res = compute_sphere_mesh(
-        m.vertices, m.faces, min_spheres, max_spheres, hausdorff, samples, seed, radius_bound=radius_bound, frame=m.frame
-    )
+    output_file(output, (".json",), inputs=(mesh,))
+    if ply is not None:
+        output_file(ply, (".ply",), inputs=(mesh,))
+        refuse_inputs(ply, (output,))
+    with Progress() as progress:  # stages on stderr when it is a terminal
+        progress.stage("load", str(mesh))
+        m = load_mesh(mesh)
+        res = compute_sphere_mesh(
+            m.vertices, m.faces, min_spheres, max_spheres, hausdorff, samples, seed,
+            radius_bound=radius_bound, frame=m.frame, progress=progress,
+        )
     res.handles.meta["source"] = str(mesh)
     text = json.dumps(res.handles.to_json(), indent=1) + "\n"
     ply_data = ply_text(res.spheres, res.triangles, m.frame) if ply is not None else None

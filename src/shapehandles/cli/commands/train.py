@@ -3,8 +3,9 @@
 Presets (the paper's experiments): cuboid-parse, spheremesh-parse, cuboid-ae, cuboid-vae,
 ablation-joint, ablation-l2. Every config field is a flag (``shapehandles train cuboid-parse
 --help``). The run folder gets config.json, checkpoint.safetensors, metrics.jsonl and
-loss_curve.png; ``--resume`` continues from its checkpoint. Under ``torchrun`` the same command
-trains with DDP (see docs/training.md).
+loss_curve.png; ``--resume`` continues from its checkpoint. A folder that already holds a
+checkpoint is refused unless ``--resume`` or ``--overwrite`` says what to do with it. Under
+``torchrun`` the same command trains with DDP (see docs/training.md).
 """
 
 from __future__ import annotations
@@ -17,12 +18,18 @@ Preset = tyro.extras.subcommand_type_from_defaults(PRESETS, prefix_names=False)
 
 
 @tyro.conf.configure(tyro.conf.CascadeSubcommandArgs)
-def main(config: tyro.conf.OmitArgPrefixes[Preset], resume: bool = False, progress: bool = True) -> None:  # type: ignore[valid-type]
+def main(
+    config: tyro.conf.OmitArgPrefixes[Preset],  # type: ignore[valid-type]
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> None:
     """Train ``config``.
 
     Args:
         config: the preset, then its fields as flags.
         resume: continue the run folder's checkpoint (same result as an uninterrupted run).
+        overwrite: start afresh in a run folder that holds a finished or stopped run, replacing it.
         progress: show the progress bar with the loss terms on stderr.
     """
     import os
@@ -30,6 +37,6 @@ def main(config: tyro.conf.OmitArgPrefixes[Preset], resume: bool = False, progre
     from shapehandles.train import run
 
     assert isinstance(config, TrainConfig)
-    out = run(config, progress=progress, resume=resume)
+    out = run(config, progress=progress, resume=resume, overwrite=overwrite)
     if int(os.environ.get("RANK", "0")) == 0:
         print(out / "checkpoint.safetensors")
