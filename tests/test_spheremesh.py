@@ -288,6 +288,36 @@ def test_malformed_input_fails_with_one_clear_line(vertices, faces, needle):
     assert "\n" not in msg and needle in msg.lower()
 
 
+@pytest.mark.parametrize("scale", [1e-170, 1e-12, 1.0, 1e160])
+def test_degeneracy_is_judged_relative_to_the_mesh_size(scale):
+    from shapehandles.data.meshes import check_mesh
+
+    v, f = canonical(trimesh.creation.icosphere(subdivisions=1))
+    d = np.array([0.1, 0.7, 1 / 3])
+    flat = np.array([[0, 0, 0], d, 3 * d])  # collinear but for rounding: |cross| = 1.2e-16, not 0
+    for check in (check_arrays, lambda v, f: check_mesh(v, f, "mesh")):
+        assert check(v * scale, f)[0].shape == v.shape  # a valid mesh passes at any scale
+        with pytest.raises(ShapeHandlesError, match="degenerate"):
+            check(flat * scale, np.array([[0, 1, 2]]))  # and a flat one fails at any scale
+
+
+def test_a_tiny_mesh_gives_the_scaled_sphere_mesh(tmp_path):
+    from shapehandles.data.meshes import load_mesh
+
+    mesh = trimesh.creation.capsule(height=2.0, radius=0.3, count=[24, 24])
+    results = []
+    for scale in (1.0, 1e-12):
+        path = tmp_path / f"capsule_{scale}.off"  # full precision: 8 fixed decimals would round 1e-12 to 0
+        rows = [" ".join(repr(float(x)) for x in p) for p in np.asarray(mesh.vertices) * scale]
+        path.write_text(f"OFF\n{len(rows)} {len(mesh.faces)} 0\n" + "\n".join(rows + [f"3 {a} {b} {c}" for a, b, c in mesh.faces]) + "\n")
+        m = load_mesh(path)
+        results.append((compute_sphere_mesh(m.vertices, m.faces, min_spheres=2, max_spheres=4, samples=2000), m.frame))
+    (unit, unit_frame), (tiny, tiny_frame) = results
+    assert tiny.met_bound and tiny.num_spheres == unit.num_spheres
+    assert np.allclose(tiny.spheres, unit.spheres, atol=1e-9) and tiny.hausdorff == pytest.approx(unit.hausdorff, abs=1e-9)
+    assert tiny_frame.scale == pytest.approx(1e-12 * unit_frame.scale, rel=1e-12)
+
+
 def test_ply_has_radii_and_two_or_three_index_faces():
     spheres = np.array([[0, 0, 0, 0.1], [1, 0, 0, 0.2], [0, 1, 0, 0.3], [5, 5, 5, 0.4]])
     rows = np.array([[0, 1, 2], [1, 2, 2], [3, 3, 3]])
@@ -307,7 +337,7 @@ def test_cli_writes_handles_with_frame_and_ply(tmp_path):
     mesh.export(src)
     out, ply = tmp_path / "sm.json", tmp_path / "sm.ply"
     proc = run_cli("spheremesh", src, "-o", out, "--min-spheres", "2", "--max-spheres", "4", "--ply", ply)
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr  # no progress when stderr is no terminal
     hs = load_handles(out)
     assert hs.type == "sphere_triangle" and hs.frame is not None
     assert np.allclose(hs.frame.center, [10, 0, 0], atol=1e-6) and hs.frame.scale == pytest.approx(3.9)

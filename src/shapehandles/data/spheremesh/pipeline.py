@@ -3,7 +3,9 @@
 :func:`compute_sphere_mesh` runs the SQEM edge collapse down to ``min_spheres``, replays its
 history to every count from ``min_spheres`` up to ``max_spheres`` and keeps the first count whose
 two-sided Hausdorff distance to the mesh (``samples`` points on each surface) is below
-``hausdorff``; if none is, the ``max_spheres`` state.
+``hausdorff``; if none is, the ``max_spheres`` state. Inputs above ``face_budget`` faces are
+decimated from a vertex-clustered copy (:mod:`.large`); their Hausdorff distance is still
+measured against the input surface.
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from typing import Literal
 
 import numpy as np
 
+from shapehandles.data.meshes import AREA_EPS, largest_relative_area
+from shapehandles.data.spheremesh.large import FACE_BUDGET, cluster_vertices, sample_faces
+from shapehandles.data.spheremesh.progress import Progress
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import Frame, HandleSet
 
@@ -38,6 +43,7 @@ class SphereMeshResult:
     met_bound: bool
     curve: dict[int, float] = field(default_factory=dict)  # Hausdorff of every count evaluated
     seconds: float = 0.0
+    decimated_faces: int = 0  # faces the SQEM decimation started from (fewer than the input's when clustered)
 
 
 def handle_params(spheres: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -62,9 +68,7 @@ def check_arrays(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     f = f.astype(np.int64)
     if f.min() < 0 or f.max() >= len(v):
         raise ShapeHandlesError(f"sphere-mesh: faces index vertices outside 0..{len(v) - 1}")
-    t = v[f]
-    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
-    if not area.sum() > 0:
+    if not largest_relative_area(v, f) > AREA_EPS:  # relative to the mesh's size: any scale works
         raise ShapeHandlesError("sphere-mesh: every face is degenerate (the mesh has no area)")
     return v, f
 
@@ -172,10 +176,13 @@ def compute_sphere_mesh(
     *,
     radius_bound: RadiusBound = "thickness",
     frame: Frame | None = None,
+    face_budget: int = FACE_BUDGET,
+    progress: Progress | None = None,
 ) -> SphereMeshResult:
     """Sphere-mesh of a mesh already in the canonical frame (centred, farthest vertex at 1).
 
     See the module docstring for the adaptive rule; ``frame`` is stored in the handle set.
+    ``progress`` reports the stages (none by default).
     """
     from shapehandles.data.spheremesh.decimate import Replay
     from shapehandles.data.spheremesh.surface import SurfaceDistance
@@ -186,14 +193,26 @@ def compute_sphere_mesh(
         raise ShapeHandlesError(f"sphere-mesh: need 1 <= min_spheres <= max_spheres, got {min_spheres} and {max_spheres}")
     if not hausdorff > 0 or samples < 1:
         raise ShapeHandlesError("sphere-mesh: hausdorff must be > 0 and samples >= 1")
-    v, f = _prepare(*check_arrays(vertices, faces))
-    hist = decimate_mesh(v, f, min_spheres, radius_bound)
+    report = progress or Progress(enabled=False)
+    report.stage("repair", "checking and orienting the mesh")
+    v, f = check_arrays(vertices, faces)
+    rng = np.random.default_rng(seed)
+    if len(f) > face_budget:
+        report.stage("simplify", f"{len(f):,} faces to at most {face_budget:,}")
+        dv, df = _prepare(*cluster_vertices(v, f, face_budget))
+        mesh_pts = sample_faces(v, f, samples, rng)  # the bound holds against the input surface
+    else:
+        dv, df = _prepare(v, f)
+        mesh_pts = sample_triangles(dv, df, samples, rng)
+    report.stage("decimate", f"{len(df):,} faces to {min_spheres} spheres")
+    hist = decimate_mesh(dv, df, min_spheres, radius_bound)
     replay = Replay(hist, min_spheres, max_spheres)
-    mesh_pts = sample_triangles(v, f, samples, np.random.default_rng(seed))
     metric = SurfaceDistance(mesh_pts)
     curve: dict[int, float] = {}
     chosen = None
     for count in replay.counts():
+        tried = f"; {count - 1} gave {curve[count - 1]:.3f}" if curve else ""
+        report.stage("Hausdorff", f"{count} spheres (bound {hausdorff}{tried})")
         spheres, rows = replay.state(count)
         params = handle_params(spheres, rows)
         h, mean = metric(params, samples, seed)
@@ -223,4 +242,5 @@ def compute_sphere_mesh(
         met_bound=bool(met),
         curve=curve,
         seconds=time.perf_counter() - t0,
+        decimated_faces=len(df),
     )
