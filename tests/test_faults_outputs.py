@@ -265,6 +265,13 @@ def test_a_failed_write_names_the_path(handles, tmp_path):
     assert os.listdir(tmp_path) == ["h.json"]
 
 
+def test_the_metrics_log_names_itself_when_the_disk_is_full():
+    from shapehandles.train import metrics
+
+    with pytest.raises(ShapeHandlesError, match="cannot write /dev/full: No space left on device"):
+        metrics.append(Path("/dev/full"), {"step": 1})
+
+
 @pytest.fixture
 def full_disk(tmp_path):
     """A 64 kB tmpfs (needs root and a kernel that allows the mount; else skipped)."""
@@ -293,6 +300,12 @@ def test_sample_and_export_on_a_real_full_disk(runs, handles, full_disk):
     p = cli("export", handles, "-o", full_disk / "x.glb")
     assert_clean_failure(p, f"cannot write {full_disk / 'x.glb'}", "no space left on device")
     assert os.listdir(full_disk) == ["fill"]
+    mesh = full_disk.parent / "t.off"
+    mesh.write_text(TETRA)
+    p = cli("spheremesh", mesh, "-o", full_disk.parent / "s.json", "--ply", full_disk / "s.ply", "--min-spheres", "3",
+            "--max-spheres", "4", "--samples", "2000")
+    assert_clean_failure(p, f"cannot write {full_disk / 's.ply'}", "no space left on device")
+    assert not (full_disk.parent / "s.json").exists()  # the JSON and its PLY land together or not at all
 
 
 def test_an_error_inside_a_results_folder_leaves_no_trace(tmp_path):

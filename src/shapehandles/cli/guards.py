@@ -47,6 +47,11 @@ def output_file(
         raise ShapeHandlesError(f"output {p} must be a {names} file")
     if p.is_dir():
         raise ShapeHandlesError(f"output {p} is a folder; give a file name ending in {names}")
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ShapeHandlesError(f"cannot write {p}: {parent} is not a folder")
+            break
     refuse_inputs(p, inputs)
     return p
 

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from shapehandles import atomic
+from shapehandles.errors import ShapeHandlesError
 
 
 def read(path: Path) -> list[dict[str, Any]]:
@@ -29,8 +30,12 @@ def truncate(path: Path, step: int) -> None:
 
 
 def append(path: Path, row: dict[str, Any]) -> None:
-    with open(path, "a") as f:
-        f.write(json.dumps(row) + "\n")
+    """Add one row; a failed write (a full disk) is one clear error naming the log."""
+    try:
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+    except OSError as e:
+        raise ShapeHandlesError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def plot(rows: list[dict[str, Any]], path: Path, title: str) -> Path:

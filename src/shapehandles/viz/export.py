@@ -51,6 +51,8 @@ def export_handles(handles: HandleSet, path: str | os.PathLike, source_frame: bo
     suffix = p.suffix.lower()
     if suffix not in FORMATS:
         raise ShapeHandlesError(f"cannot export to {p}: use one of {', '.join(FORMATS)}")
+    if not (handles.existence > EXISTS).any():
+        raise ShapeHandlesError(f"cannot export to {p}: the handle set has no existing handle (existence > {EXISTS}) to mesh")
     mesh = handles_to_trimesh(handles, source_frame=source_frame)
     data = mesh.export(file_type=suffix[1:])
     atomic.write_bytes(p, data if isinstance(data, bytes) else data.encode("utf-8"))

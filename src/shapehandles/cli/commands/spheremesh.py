@@ -33,6 +33,7 @@ def main(
         radius_bound: the rule that caps sphere radii (see docs/spheremesh.md).
         ply: also write the sphere-mesh as PLY (x, y, z, r; 3- and 2-index faces), source coordinates.
     """
+    import contextlib
     import json
 
     from shapehandles import atomic
@@ -56,9 +57,11 @@ def main(
     res.handles.meta["source"] = str(mesh)
     text = json.dumps(res.handles.to_json(), indent=1) + "\n"
     ply_data = ply_text(res.spheres, res.triangles, m.frame) if ply is not None else None
-    atomic.write_text(output, text)
-    if ply is not None:
-        atomic.write_text(ply, ply_data)
+    with contextlib.ExitStack() as both:  # both files land, or neither (a full disk, Ctrl-C)
+        json_tmp = both.enter_context(atomic.atomic_path(output))
+        json_tmp.write_text(text)
+        if ply is not None:
+            both.enter_context(atomic.atomic_path(ply)).write_text(ply_data)
     kinds = res.triangles
     n_tri = int(((kinds[:, 0] != kinds[:, 1]) & (kinds[:, 1] != kinds[:, 2])).sum())
     n_edge = int(((kinds[:, 0] != kinds[:, 1]) & (kinds[:, 1] == kinds[:, 2])).sum())
