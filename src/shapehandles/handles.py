@@ -136,17 +136,22 @@ def _unit_sphere_points(subdivisions: int = 2) -> np.ndarray:
     return np.asarray(trimesh.creation.icosphere(subdivisions=subdivisions).vertices)
 
 
+def sphere_triangle_points(params: np.ndarray, subdivisions: int = 2, min_radius: float = 0.0) -> np.ndarray:
+    """Points on the three spheres whose convex hull is :func:`sphere_triangle_mesh`."""
+    r, c = params[0:3], params[3:12].reshape(3, 3)
+    s = _unit_sphere_points(subdivisions)
+    return np.concatenate([c[i] + max(r[i], min_radius) * s for i in range(3)])
+
+
 def sphere_triangle_mesh(params: np.ndarray, subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Triangle mesh of a sphere-triangle's surface: the convex hull of its three balls."""
     from scipy.spatial import ConvexHull, QhullError
 
-    r, c = params[0:3], params[3:12].reshape(3, 3)
-    s = _unit_sphere_points(subdivisions)
-    pts = np.concatenate([c[i] + max(r[i], 0.0) * s for i in range(3)])
+    pts = sphere_triangle_points(params, subdivisions)
     try:
         hull = ConvexHull(pts)
     except QhullError:  # all radii ~0 and collinear centres: a flat sliver; inflate slightly
-        pts = np.concatenate([c[i] + max(r[i], 1e-4) * s for i in range(3)])
+        pts = sphere_triangle_points(params, subdivisions, min_radius=1e-4)
         hull = ConvexHull(pts)
     used, faces = np.unique(hull.simplices, return_inverse=True)
     faces = faces.reshape(-1, 3)

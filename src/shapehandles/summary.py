@@ -1,29 +1,76 @@
-"""Summary numbers of a handle set: count, bounds, union and summed volume."""
+"""Summary numbers of a handle set: count, bounds, union and summed volume.
+
+Fast on big sets (10,000 handles in seconds, not minutes): the union volume tests each handle
+only at the points in its bounding box, many handles per call of the inside test (equal to
+testing every handle at every point), and cuboids and sphere-triangles get their bounds and
+volumes without building meshes. Long work shows a progress bar on stderr.
+"""
 
 from __future__ import annotations
 
+import os
+import sys
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
-import torch
 
 from shapehandles.handle_file import HandleSet
 
+CHUNK = 500  # handles whose candidate points are gathered at once (and the unit of progress)
+PAIRS = 1 << 16  # (point, handle) pairs per call of the inside test: bounds its temporaries
 
-def union_volume(handles: HandleSet, lo: np.ndarray, hi: np.ndarray, samples: int, seed: int) -> float:
+
+def union_volume(
+    handles: HandleSet, lo: np.ndarray, hi: np.ndarray, samples: int, seed: int, progress: bool | None = None
+) -> float:
     """Monte-Carlo volume of the union of the existing handles inside the box ``[lo, hi]``."""
-    ht = handles.handle_type
     rng = np.random.default_rng(seed)
-    pts = torch.as_tensor(lo + (hi - lo) * rng.random((samples, 3)))
-    occ = torch.zeros(samples, dtype=torch.bool)
-    with torch.no_grad():
-        for p in torch.as_tensor(handles.params):
-            occ |= ht.inside(pts, p)
-    return float(occ.double().mean() * np.prod(hi - lo))
+    pts = lo + (hi - lo) * rng.random((samples, 3))
+    return float(union_occupancy(handles, pts, progress).mean() * np.prod(hi - lo))
 
 
-def summarize(handles: HandleSet, samples: int = 200_000, seed: int = 0) -> dict[str, Any]:
-    """A JSON-ready description of ``handles`` (existing handles only for geometry)."""
+def union_occupancy(handles: HandleSet, points: np.ndarray, progress: bool | None = None) -> np.ndarray:
+    """``(N,)`` bool: inside some existing handle; equal to testing every handle at every point.
+
+    Each handle is tested only on the not yet claimed points in its bounding box, like
+    :func:`shapehandles.eval.occupancy.handles_occupancy`, but the (point, handle) pairs of
+    :data:`CHUNK` handles go through the inside test at once: with thousands of small handles
+    the per-handle calls, not the arithmetic, are what costs.
+    """
+    import torch
+
+    from shapehandles.eval.occupancy import BOUNDS, INSIDE, PointIndex
+
+    ex = handles.existing()
+    index = PointIndex(points)
+    occ = np.zeros(len(index), dtype=bool)
+    box = BOUNDS[ex.type](ex.params) if ex.type in BOUNDS else None
+    inside = INSIDE.get(ex.type, ex.handle_type.inside)
+    params = torch.as_tensor(ex.params, dtype=torch.float64)
+    everything = np.arange(len(index))
+    with torch.no_grad(), _bar(len(ex), "union volume", progress) as bar:
+        for start in range(0, len(ex), CHUNK):
+            ks = range(start, min(start + CHUNK, len(ex)))
+            cands = [everything if box is None else index.in_box(box[k, 0], box[k, 1]) for k in ks]
+            cands = [c[~occ[c]] for c in cands]
+            pts = np.concatenate(cands)
+            owner = np.repeat(np.asarray(ks), [len(c) for c in cands])
+            for s in range(0, len(pts), PAIRS):
+                p, k = pts[s : s + PAIRS], owner[s : s + PAIRS]
+                free = ~occ[p]  # an earlier batch of this chunk may have claimed some
+                p, k = p[free], k[free]
+                hit = inside(index.tensor[p][:, None, :], params[k])[:, 0].numpy()
+                occ[p[hit]] = True
+            bar.update(len(ks))
+    return occ
+
+
+def summarize(handles: HandleSet, samples: int = 200_000, seed: int = 0, progress: bool | None = None) -> dict[str, Any]:
+    """A JSON-ready description of ``handles`` (existing handles only for geometry).
+
+    ``progress``: a bar on stderr for long work (``None``: only when stderr is a terminal).
+    """
     ex = handles.existing()
     out: dict[str, Any] = {"type": handles.type, "count": len(handles), "existing": len(ex), "bounds": None,
                            "union_volume": 0.0, "sum_volume": 0.0, "frame": None}
@@ -31,15 +78,67 @@ def summarize(handles: HandleSet, samples: int = 200_000, seed: int = 0) -> dict
         out["frame"] = {"center": handles.frame.center.tolist(), "scale": handles.frame.scale}
     if len(ex) == 0:
         return out
-    meshes = [ex.handle_type.mesh(p) for p in ex.params]
-    allv = np.concatenate([v for v, _ in meshes])
-    lo, hi = allv.min(0), allv.max(0)
+    lo, hi, out["sum_volume"] = _bounds_and_volume(ex, progress)
     out["bounds"] = [lo.tolist(), hi.tolist()]
-    out["sum_volume"] = float(sum(_mesh_volume(v, f) for v, f in meshes))
-    out["union_volume"] = union_volume(ex, lo, hi, samples, seed)
+    out["union_volume"] = union_volume(ex, lo, hi, samples, seed, progress)
     return out
+
+
+def _bounds_and_volume(ex: HandleSet, progress: bool | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """The bounds of the handles' meshes and the handles' own volumes added up.
+
+    Cuboids and sphere-triangles need no meshes: their exact boxes (:data:`BOUNDS
+    <shapehandles.eval.occupancy.BOUNDS>`) are their meshes' bounds (a box's corners; the
+    icosphere's vertices include its poles), a box's volume is ``8 lx ly lz``, and a
+    sphere-triangle's mesh is a convex hull whose volume qhull gives directly.
+    """
+    from shapehandles.eval.occupancy import BOUNDS
+
+    if ex.type == "cuboid":
+        box = BOUNDS["cuboid"](ex.params)
+        return box[:, 0].min(0), box[:, 1].max(0), float(8.0 * np.prod(ex.params[:, 3:6], axis=1).sum())
+    if ex.type == "sphere_triangle":
+        box = BOUNDS["sphere_triangle"](ex.params)
+        return box[:, 0].min(0), box[:, 1].max(0), sum(_per_handle(_sphere_triangle_volume, ex, progress))
+
+    def one(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        v, f = ex.handle_type.mesh(p)
+        return v.min(0), v.max(0), _mesh_volume(v, f)
+
+    los, his, vols = zip(*_per_handle(one, ex, progress))
+    return np.min(los, axis=0), np.max(his, axis=0), sum(vols)
+
+
+def _per_handle(fn, ex: HandleSet, progress: bool | None) -> list:
+    """``fn`` of every handle's parameters, in order, on a few threads (qhull releases the GIL)."""
+    out = []
+    with _bar(len(ex), "handle volumes", progress) as bar, ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool:
+        for r in pool.map(fn, ex.params, chunksize=64):
+            out.append(r)
+            bar.update(1)
+    return out
+
+
+def _sphere_triangle_volume(p: np.ndarray) -> float:
+    """The volume of :func:`~shapehandles.handles.sphere_triangle_mesh`, which is its points' convex hull."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    from shapehandles.handles import sphere_triangle_mesh, sphere_triangle_points
+
+    try:
+        return float(ConvexHull(sphere_triangle_points(p)).volume)
+    except QhullError:  # a degenerate sliver: the mesh inflates it
+        return _mesh_volume(*sphere_triangle_mesh(p))
 
 
 def _mesh_volume(v: np.ndarray, f: np.ndarray) -> float:
     t = v[f]
     return float(abs(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum()) / 6.0)
+
+
+def _bar(total: int, desc: str, progress: bool | None):
+    """A tqdm bar on stderr for more than :data:`CHUNK` handles, erased when done."""
+    from tqdm import tqdm
+
+    disable = True if total <= CHUNK else None if progress is None else not progress
+    return tqdm(total=total, desc=desc, unit="handle", file=sys.stderr, disable=disable, leave=False)
