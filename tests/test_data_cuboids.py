@@ -170,3 +170,52 @@ def test_fit_cuboids_command_fails_cleanly(tmp_path):
     assert_clean_failure(run_cli("fit-cuboids", tmp_path / "noise.glb", "--segmentation", seg, "-o", tmp_path / "x.json"),
                          "noise.glb")
     assert not (tmp_path / "x.json").exists()
+
+
+def _polygon_parts() -> tuple[np.ndarray, list[list[int]], list[int]]:
+    """A box of 6 quads (part 0) beside a pentagonal prism (part 1: 2 pentagons, 5 quads)."""
+    box = [[x, y, z] for x in (0, 2) for y in (0, 1) for z in (0, 0.5)]
+    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+    ang = 2 * np.pi * np.arange(5) / 5
+    ring = np.c_[3 + 0.5 * np.cos(ang), 0.5 * np.sin(ang), np.zeros(5)]
+    prism = np.r_[ring, ring + [0, 0, 1.5]].tolist()
+    caps = [[8 + k for k in range(5)][::-1], [13 + k for k in range(5)]]
+    sides = [[8 + k, 8 + (k + 1) % 5, 13 + (k + 1) % 5, 13 + k] for k in range(5)]
+    polys = quads + caps + sides
+    return np.array(box + prism, dtype=float), polys, [0] * 6 + [1] * 7
+
+
+def _write_polygon_files(tmp_path):
+    v, polys, labels = _polygon_parts()
+    obj, off = tmp_path / "ngon.obj", tmp_path / "ngon.off"
+    obj.write_text("".join(f"v {a} {b} {c}\n" for a, b, c in v) + "".join(
+        "f " + " ".join(str(i + 1) for i in p) + "\n" for p in polys))
+    off.write_text(f"OFF\n{len(v)} {len(polys)} 0\n" + "".join(f"{a} {b} {c}\n" for a, b, c in v) + "".join(
+        f"{len(p)} " + " ".join(map(str, p)) + "\n" for p in polys))
+    seg = tmp_path / "ngon.seg"
+    seg.write_text("\n".join(map(str, labels)) + "\n")
+    return obj, off, seg, labels
+
+
+def test_polygon_labels_are_carried_to_their_triangles(tmp_path):
+    from shapehandles.data.meshes import load_mesh
+
+    obj, off, seg, labels = _write_polygon_files(tmp_path)
+    per_triangle = [0] * 12 + [1] * (2 * 3 + 5 * 2)
+    tri_seg = tmp_path / "tri.seg"
+    tri_seg.write_text("\n".join(map(str, per_triangle)) + "\n")
+    for mesh in (obj, off):
+        m = load_mesh(mesh)
+        assert len(m.faces) == 28 and m.face_map.count == 13
+        np.testing.assert_array_equal(read_seg(seg, len(m.faces), m.face_map), per_triangle)
+        np.testing.assert_array_equal(read_seg(tri_seg, len(m.faces), m.face_map), per_triangle)  # also fine
+        out = tmp_path / f"{mesh.suffix[1:]}.json"
+        proc = run_cli("fit-cuboids", mesh, "--segmentation", seg, "-o", out)
+        assert proc.returncode == 0, proc.stderr
+        hs = load_handles(out)
+        box = hs.frame.to_source(corners(torch.as_tensor(hs.params[np.argmax(hs.params[:, 3])])).numpy())
+        np.testing.assert_allclose(np.sort(box, axis=0)[[0, -1]], [[0, 0, 0], [2, 1, 0.5]], atol=1e-6)
+    bad = tmp_path / "bad.seg"
+    bad.write_text("0\n1\n")
+    assert_clean_failure(run_cli("fit-cuboids", obj, "--segmentation", bad, "-o", tmp_path / "x.json"),
+                         "2 labels for a mesh with 13 faces (28 triangles)")

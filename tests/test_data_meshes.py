@@ -123,3 +123,60 @@ def test_bad_arrays_are_refused():
         mesh_from_arrays(np.zeros((3, 3)), np.array([[0, 1, 2]]))
     with pytest.raises(ShapeHandlesError, match="no area"):
         sample_surface(np.zeros((3, 3)), np.array([[0, 1, 2]]), 5, 0)
+
+
+POLYGON_OBJ = """# a triangle, a quad, a pentagon (negative indices, v/vt/vn corners), a line (ignored)
+v 0 0 0
+v 1 0 0
+v 1 1 0
+v 0 1 0
+v 2 0 0
+v 2.5 0.5 0
+v 2 1 0
+vt 0 0
+vn 0 0 1
+f 1 2 3
+f 2/1/1 5/1/1 7/1/1 3/1/1
+f -3 -2 -1 3 2
+l 1 4
+"""
+POLYGON_OFF = """COFF
+# the same faces, with colours after them
+7 3 0
+0 0 0 255 0 0
+1 0 0 255 0 0
+1 1 0 255 0 0
+0 1 0 255 0 0
+2 0 0 255 0 0
+2.5 0.5 0 255 0 0
+2 1 0 255 0 0
+3 0 1 2 10 10 10
+4 1 4 6 2
+5 4 5 6 2 1
+"""
+
+
+@pytest.mark.parametrize("ext, text", [("obj", POLYGON_OBJ), ("off", POLYGON_OFF)])
+def test_polygons_are_fan_triangulated_in_file_order(tmp_path, ext, text):
+    p = tmp_path / f"poly.{ext}"
+    p.write_text(text)
+    m = load_mesh(p)
+    np.testing.assert_array_equal(m.face_map.source, [0, 1, 1, 2, 2, 2])
+    assert m.face_map.count == 3
+    back = np.round(m.frame.to_source(m.vertices[m.faces]), 9)  # triangle corners in file coordinates
+    expect = [[[0, 0, 0], [1, 0, 0], [1, 1, 0]], [[1, 0, 0], [2, 0, 0], [2, 1, 0]], [[1, 0, 0], [2, 1, 0], [1, 1, 0]],
+              [[2, 0, 0], [2.5, 0.5, 0], [2, 1, 0]], [[2, 0, 0], [2, 1, 0], [1, 1, 0]], [[2, 0, 0], [1, 1, 0], [1, 0, 0]]]
+    np.testing.assert_allclose(back, expect, atol=1e-9)
+
+
+def test_an_all_quad_obj_keeps_each_quads_triangles_together(tmp_path):
+    box = trimesh.creation.box()
+    p = tmp_path / "quads.obj"
+    quads = ["f 1 2 4 3", "f 5 7 8 6", "f 1 5 6 2", "f 3 4 8 7", "f 1 3 7 5", "f 2 6 8 4"]
+    p.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in box.vertices) + "\n".join(quads) + "\n")
+    m = load_mesh(p)
+    assert m.faces.shape == (12, 3)
+    np.testing.assert_array_equal(m.face_map.source, np.repeat(np.arange(6), 2))
+    # a triangle file needs no map
+    box.export(tmp_path / "tri.obj")
+    assert load_mesh(tmp_path / "tri.obj").face_map is None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -15,6 +16,7 @@ import torch
 import trimesh
 
 from conftest import assert_clean_failure, run_cli
+from shapehandles.cli.main import main as cli_main
 from shapehandles.data.prepare import RecordSettings, prepare
 from shapehandles.data.sources import folder, procedural
 from shapehandles.errors import ShapeHandlesError
@@ -142,3 +144,45 @@ def test_sphere_mesh_supervision(tmp_path):
     hs = load_handles(out / "shapes" / f"{items[0].id}.json")
     assert hs.type == "sphere_triangle" and len(hs) > 0
     assert 10 <= hs.meta["num_spheres"] <= 40 and "hausdorff" in hs.meta
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--shard", "3/2"], "--shard"),
+    (["--shard", "5/8", "--count", "3"], "selects none"),
+    (["--workers", "0"], "--workers"),
+    (["--points", "0"], "--points"),
+    (["--count", "0"], "--count"),
+    (["--limit", "0"], "no shapes"),
+    (["--categories", "spaceship"], "spaceship"),
+])
+def test_refused_arguments_create_nothing(tmp_path, capsys, args, needle):
+    out = tmp_path / "ds"
+    with pytest.raises(SystemExit) as e:
+        cli_main(["prepare", "procedural", "-o", str(out), "--quiet", *args])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
+    assert not out.exists()
+
+
+def test_a_folder_with_other_settings_is_refused_untouched(tmp_path):
+    out = tmp_path / "ds"
+    out.mkdir()
+    (out / "settings.json").write_text(json.dumps({**dataclasses.asdict(RecordSettings("procedural")), "points": 64}))
+    assert_clean_failure(run_cli("prepare", "procedural", "-o", out, "--count", "2"), "points=64")
+    assert sorted(p.name for p in out.iterdir()) == ["settings.json"]
+
+
+def test_prepare_fails_when_no_shape_could_be_prepared(tmp_path):
+    src = tmp_path / "meshes"
+    src.mkdir()
+    for name in ("a.obj", "b.off"):
+        (src / name).write_bytes(os.urandom(3000))
+    out = tmp_path / "ds"
+    proc = run_cli("prepare", "folder", "--root", src, "-o", out, "--handles", "sphere_mesh", "--quiet")
+    assert_clean_failure(proc, "no shape could be prepared", "2 failed", str(out / "manifest.json"))
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["counts"]["done"] == 0 and m["counts"]["failed"] == 2  # the reasons stay on disk
+    # one shape that works is enough for success (the failed one is reported, the run goes on)
+    trimesh.creation.box().export(src / "c.obj")
+    ok = run_cli("prepare", "folder", "--root", src, "-o", out, "--handles", "sphere_mesh", "--quiet")
+    assert ok.returncode == 0, ok.stderr

@@ -303,3 +303,17 @@ def test_partnet_prepare_and_fit_cuboids_on_the_shape_folder(tmp_path):
     proc = run_cli("fit-cuboids", shape, "-o", tmp_path / "boxes.json")
     assert proc.returncode == 0, proc.stderr
     np.testing.assert_allclose(load_handles(tmp_path / "boxes.json").params, rec.params)
+
+
+def test_hidden_files_and_resource_forks_are_not_shapes(tmp_path):
+    junk = b"\x00\x05\x16\x07" + bytes(200)  # what a macOS resource fork starts with
+    trimesh.creation.box().export(tmp_path / "a.obj")
+    for name in ("._a.obj", "__MACOSX/._a.obj", "__MACOSX/b.obj", ".cache/c.obj", "sub/._d.off"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(junk)
+    assert [i.id for i in folder.list_items(tmp_path)] == ["a"]
+    psb_root = tmp_path / "psb"
+    (psb_root / "chair" / "off").mkdir(parents=True)
+    trimesh.creation.box().export(psb_root / "chair" / "off" / "1.off")
+    (psb_root / "chair" / "off" / "._1.off").write_bytes(junk)
+    assert [i.id for i in psb.list_items(psb_root)] == ["psb_chair_1"]

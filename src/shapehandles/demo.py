@@ -119,7 +119,12 @@ def _train_config(name: str, data: Path, run: Path, iterations: int, cfg: DemoCo
 
 
 def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tuple[Path, Path]:
-    """The VAE trains in a child process while the parser trains here (one core each)."""
+    """The VAE trains in a child process while the parser trains here (one core each).
+
+    The child dies with the demo (:mod:`shapehandles.lifeline`), and is stopped when the demo
+    stops for any other reason (Ctrl-C, SIGTERM, a failed parser run).
+    """
+    from shapehandles.lifeline import child_env
     from shapehandles.train import run as train_run
 
     vae_cfg = _train_config("cuboid-vae", data, out / "runs" / "vae", sched.vae_iterations, cfg)
@@ -133,7 +138,7 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
         "cuboid-vae", "--data", str(data), "-o", str(vae_cfg.out), "--iterations", str(vae_cfg.iterations),
         "--seed", str(vae_cfg.seed), "--device", vae_cfg.device, "--checkpoint-every", str(vae_cfg.checkpoint_every)]
     child = subprocess.Popen([sys.executable, "-m", "shapehandles.cli.main", *argv],
-                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"})
+                             stdout=log, stderr=subprocess.STDOUT, env=child_env({**os.environ, "OMP_NUM_THREADS": "1"}))
     try:
         train_run(parser_cfg, progress=True, resume=_has_checkpoint(parser_cfg.out))
         if child.poll() is None:
@@ -144,13 +149,24 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
             print(f"\r[demo]     VAE iteration {step}/{2 * sched.vae_iterations}", end="", file=sys.stderr, flush=True)
         print(file=sys.stderr)
     finally:
-        if child.poll() is None:
-            child.kill()
+        _stop(child)
         log.close()
     if child.returncode != 0:
         tail = (vae_cfg.out / "train.log").read_text().strip().splitlines()[-1:] or ["(no output)"]
         raise ShapeHandlesError(f"VAE training failed: {tail[0]} (log: {vae_cfg.out / 'train.log'})")
     return vae_cfg.out / "checkpoint.safetensors", parser_cfg.out / "checkpoint.safetensors"
+
+
+def _stop(child: subprocess.Popen, grace: float = 10.0) -> None:
+    """End a child that is still running: SIGTERM (it stops like on Ctrl-C), SIGKILL after ``grace`` s."""
+    if child.poll() is not None:
+        return
+    child.terminate()
+    try:
+        child.wait(grace)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        child.wait()
 
 
 def _has_checkpoint(run: Path) -> bool:
@@ -166,7 +182,7 @@ def _last_step(metrics: Path) -> int:
 
 
 def _test_records(data: Path, split: str = "test") -> list[HandleSet]:
-    recs = [load_handles(p) for p in sorted((data / "shapes").glob("*.json"))]
+    recs = [load_handles(p) for p in sorted((data / "shapes").glob("*.json")) if not p.name.startswith(".")]
     chosen = [r for r in recs if r.meta.get("split") == split]
     return chosen or recs[-max(1, len(recs) // 10):]
 
@@ -215,6 +231,7 @@ def figures(vae_ckpt: Path, parser_dir: Path, data: Path, sph: Path, gt_dir: Pat
     from shapehandles.apps.outputs import load_model, write_sets
     from shapehandles.data.meshes import load_mesh
     from shapehandles.viz import gallery
+    from shapehandles.viz.export import export_handles
     from shapehandles.viz.render import render_handles, render_mesh, save_png
 
     fig = atomic.ensure_writable_dir(out / "figures")
@@ -248,7 +265,9 @@ def figures(vae_ckpt: Path, parser_dir: Path, data: Path, sph: Path, gt_dir: Pat
     save_handles(base, out / "editing" / "original.json")
     save_handles(edited, out / "editing" / "edited.json")
     result = apps.edit(vae, base, edited)
-    write_sets(out / "editing", [result], "result")
+    save_handles(result, out / "editing" / "result.json")  # named like the edit command's output
+    if result.meta["existing"] > 0:
+        export_handles(result, out / "editing" / "result.glb")
     written["editing figure (Fig. 9)"] = save_png(gallery.editing_figure(
         base, edited, result, edited_indices=changed, result_highlight=result.meta.get("matches", []),
         title="edit: the largest handle stretched 40%"), fig / "editing.png")

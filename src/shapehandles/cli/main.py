@@ -4,15 +4,20 @@ Commands are discovered from module files without importing them, so ``shapehand
 is instant and one command's heavy imports never slow another. User-facing failures
 (:class:`ShapeHandlesError`, missing files, bad values) become one line on stderr and exit
 code 2; anything else is one line with exit code 1 (set ``SHAPEHANDLES_DEBUG=1`` for the
-traceback).
+traceback). SIGTERM is handled like Ctrl-C (one line "interrupted", exit code 130), so a
+killed command stops its workers and removes its temporaries; a command started as another
+one's child (:func:`shapehandles.lifeline.child_env`) ends when that parent dies.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
 import importlib
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 COMMANDS_DIR = Path(__file__).parent / "commands"
@@ -47,12 +52,14 @@ def run_command(name: str, argv: list[str]) -> None:
     """Import the command's module and let tyro build its CLI from ``main``'s signature."""
     import tyro
 
+    from shapehandles.cli import guards
     from shapehandles.errors import ShapeHandlesError
 
-    module = importlib.import_module(f"shapehandles.cli.commands.{name.replace('-', '_')}")
     debug = os.environ.get("SHAPEHANDLES_DEBUG") == "1"
     try:
-        tyro.cli(module.main, args=argv, prog=f"shapehandles {name}", description=module.__doc__)
+        module = importlib.import_module(f"shapehandles.cli.commands.{name.replace('-', '_')}")
+        with guards.guarded_stdout():  # output that cannot be written is an error, not lost
+            tyro.cli(module.main, args=argv, prog=f"shapehandles {name}", description=module.__doc__)
     except ShapeHandlesError as e:
         if debug:
             raise
@@ -90,7 +97,29 @@ def main(argv: list[str] | None = None) -> None:
     name = argv[0]
     if name not in cmds:
         fail(f"unknown command {name!r}; commands: {', '.join(cmds)}", 2)
-    run_command(name, argv[1:])
+    with _sigterm_interrupts():
+        from shapehandles.lifeline import bind_to_parent
+
+        if not bind_to_parent():
+            fail("interrupted: the parent process is gone", 130)
+        run_command(name, argv[1:])
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts():
+    """SIGTERM raises KeyboardInterrupt while a command runs (the previous handler comes back after)."""
+    if threading.current_thread() is not threading.main_thread():  # signals go to the main thread only
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import numpy as np
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import HandleSet
 from shapehandles.data.meshes import face_areas
+from shapehandles.data.polygons import FaceMap
 
 
 @dataclass(frozen=True)
@@ -152,8 +153,12 @@ def fit_part_cuboids(
     return HandleSet("cuboid", params, meta={"method": "pca", "parts": int(len(parts))}), int(len(parts))
 
 
-def read_seg(path: str | os.PathLike, num_faces: int | None = None) -> np.ndarray:
-    """Read a per-face label file (PSB ``.seg``: one integer per line, line i = face i)."""
+def read_seg(path: str | os.PathLike, num_faces: int | None = None, face_map: FaceMap | None = None) -> np.ndarray:
+    """Read a per-face label file (PSB ``.seg``: one integer per line, line i = face i).
+
+    ``num_faces`` is the mesh's triangle count. For a file with polygons (``face_map``) the labels
+    may be one per polygon of the file (they are carried onto its triangles) or one per triangle.
+    """
     p = Path(path)
     if not p.is_file():
         raise ShapeHandlesError(f"segmentation file not found: {p}")
@@ -164,6 +169,11 @@ def read_seg(path: str | os.PathLike, num_faces: int | None = None) -> np.ndarra
         raise ShapeHandlesError(f"{p}: not a per-face label file (expected one integer per line)") from None
     if len(labels) == 0:
         raise ShapeHandlesError(f"{p}: the segmentation is empty")
+    if face_map is not None and len(labels) == face_map.count:
+        return face_map.expand(labels)
     if num_faces is not None and len(labels) != num_faces:
+        if face_map is not None:
+            raise ShapeHandlesError(f"{p}: {len(labels)} labels for a mesh with {face_map.count} faces "
+                                    f"({num_faces} triangles): give one label per face or per triangle")
         raise ShapeHandlesError(f"{p}: {len(labels)} labels for a mesh with {num_faces} faces")
     return labels

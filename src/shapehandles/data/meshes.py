@@ -4,7 +4,9 @@
 order - which per-face segmentations index - is kept), checks it, drops unreferenced
 vertices and maps it into the canonical frame of ``shared/docs/protocol.md``: bounding-box
 centre at the origin, farthest vertex at distance 1. ``Mesh.frame`` maps back to the file's
-coordinates (``x_source = scale * x + center``). Non-watertight meshes are fine.
+coordinates (``x_source = scale * x + center``). Non-watertight meshes are fine. OBJ and OFF
+files with polygons are read by :mod:`shapehandles.data.polygons`, and ``Mesh.face_map`` says
+which of the file's faces each triangle comes from.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import Frame
+from shapehandles.data.polygons import FaceMap, fan_triangulate, obj_has_polygons, read_obj_polygons, read_off_polygons
 from shapehandles.handles import sample_triangles
 
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
@@ -31,6 +34,7 @@ class Mesh:
     faces: np.ndarray  # (F, 3) int64, same order as in the file
     frame: Frame = field(default_factory=Frame)
     source: Path | None = None
+    face_map: FaceMap | None = None  # triangle -> the file's face, when the file has polygons
 
 
 def normalise(vertices: np.ndarray) -> tuple[np.ndarray, Frame]:
@@ -54,6 +58,37 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Triangle areas ``(F,)``."""
     t = vertices[faces]
     return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+
+
+def largest_relative_area(vertices: np.ndarray, faces: np.ndarray, chunk: int = 1 << 18) -> float:
+    """The largest face area over the squared bounding-box diagonal of the vertices the faces use.
+
+    Scale-free, so that a valid mesh passes :data:`AREA_EPS` at any scale (1e-160 or 1e160) and a
+    numerically flat one fails it at any scale. Computed on coordinates divided by their largest
+    magnitude (no under- or overflow) and ``chunk`` faces at a time (no ``(F, 3, 3)`` temporary).
+    """
+    used = np.zeros(len(vertices), bool)
+    used[faces.reshape(-1)] = True
+    magnitude = float(np.abs(vertices[used]).max())
+    if not magnitude > 0:
+        return 0.0
+    w = vertices / magnitude
+    u = w[used]
+    diag2 = float(np.sum((u.max(0) - u.min(0)) ** 2))
+    if not diag2 > 0:
+        return 0.0
+    largest = 0.0  # of |cross|^2 = (2 area)^2, written out: twice as fast as np.cross
+    for s in range(0, len(faces), chunk):
+        f = faces[s : s + chunk]
+        p = w[f[:, 0]]
+        a, b = w[f[:, 1]] - p, w[f[:, 2]] - p
+        cross2 = (
+            (a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]) ** 2
+            + (a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]) ** 2
+            + (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]) ** 2
+        )
+        largest = max(largest, float(cross2.max()))
+    return 0.5 * float(np.sqrt(largest)) / diag2
 
 
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
@@ -86,23 +121,26 @@ def check_mesh(vertices: np.ndarray, faces: np.ndarray, where: str) -> tuple[np.
             f"{where}: faces index vertex {int(f.max() if f.max() >= len(v) else f.min())} "
             f"but there are {len(v)} vertices"
         )
-    diag2 = float(np.sum((v[f].reshape(-1, 3).max(0) - v[f].reshape(-1, 3).min(0)) ** 2))
-    if not face_areas(v, f).max() > AREA_EPS * max(diag2, 1e-300):
+    if not largest_relative_area(v, f) > AREA_EPS:
         raise ShapeHandlesError(f"{where}: every face is degenerate (zero area)")
     return v, f
 
 
 def compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Drop vertices no face uses (they would skew the frame); face order is kept."""
-    used, inverse = np.unique(faces, return_inverse=True)
-    return vertices[used], inverse.reshape(faces.shape).astype(np.int64)
+    """Drop vertices no face uses (they would skew the frame); face order is kept.
+
+    A mask and a running count rather than ``np.unique``: no sort, no copies of the faces beyond
+    the result (a 3M-face mesh needed 340 MB more with ``np.unique``).
+    """
+    used = np.zeros(len(vertices), bool)
+    used[faces.reshape(-1)] = True
+    new_index = np.cumsum(used, dtype=np.int64) - 1
+    return vertices[used], new_index[faces]
 
 
-def _read_off_triangles(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+def _read_off_triangles(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     """Fast path for the common plain-text triangle OFF (PSB, SHREC): ``None`` for anything
-    else (comments, colours, polygons, malformed), which then goes through trimesh."""
-    with open(path, "rb") as fh:
-        data = fh.read()
+    else (comments, colours, polygons, malformed), which then goes through the polygon reader."""
     tok = data.split(maxsplit=4)
     if len(tok) < 5 or tok[0] != b"OFF" or b"#" in data:
         return None
@@ -119,8 +157,9 @@ def _read_off_triangles(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
     return nums[: 3 * nv].reshape(nv, 3), faces[:, 1:].astype(np.int64)
 
 
-def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a mesh file's raw vertices and faces (source coordinates, file face order), checked."""
+def read_polygon_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, FaceMap | None]:
+    """Read a mesh file's raw vertices and triangles (source coordinates, file face order), checked,
+    and the map from triangles to the file's faces when it has polygons (``None``: one triangle each)."""
     p = Path(path)
     if not p.exists():
         raise ShapeHandlesError(f"mesh file not found: {p}")
@@ -129,10 +168,19 @@ def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     suffix = p.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise ShapeHandlesError(f"unknown mesh format {suffix or '(no extension)'!r} for {p}; use one of {', '.join(MESH_SUFFIXES)}")
-    if suffix == ".off":
-        fast = _read_off_triangles(p)
-        if fast is not None:
-            return check_mesh(*fast, str(p))
+    polygons = None
+    if suffix in (".off", ".obj"):
+        data = p.read_bytes()
+        if suffix == ".off":
+            fast = _read_off_triangles(data)
+            if fast is not None:
+                return (*check_mesh(*fast, str(p)), None)
+            polygons = read_off_polygons(data)
+        elif obj_has_polygons(data):
+            polygons = read_obj_polygons(data, str(p))
+    if polygons is not None:
+        f, face_map = fan_triangulate(polygons[1])
+        return (*check_mesh(polygons[0], f, str(p)), face_map)
     import trimesh
 
     try:
@@ -142,14 +190,21 @@ def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         raise ShapeHandlesError(f"cannot read {p} as {suffix[1:].upper()} ({type(e).__name__}: {msg})") from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise ShapeHandlesError(f"{p} holds no triangle mesh (got {type(loaded).__name__})")
-    return check_mesh(loaded.vertices, loaded.faces, str(p))
+    return (*check_mesh(loaded.vertices, loaded.faces, str(p)), None)
+
+
+def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a mesh file's raw vertices and triangles (source coordinates, file face order), checked."""
+    v, f, _ = read_polygon_mesh(path)
+    return v, f
 
 
 def load_mesh(path: str | os.PathLike) -> Mesh:
     """Load and check a mesh file, and bring it into the canonical frame (see module docstring)."""
-    v, f = compact(*read_mesh(path))
+    v, f, face_map = read_polygon_mesh(path)
+    v, f = compact(v, f)
     v, frame = normalise(v)
-    return Mesh(v, f, frame, Path(path))
+    return Mesh(v, f, frame, Path(path), face_map)
 
 
 def mesh_from_arrays(vertices: np.ndarray, faces: np.ndarray, where: str = "mesh") -> Mesh:

@@ -12,8 +12,12 @@ Every file is written atomically and the points come before the JSON, so a recor
 is its "done" marker: a rerun skips shapes whose JSON exists and retries failed ones, and a
 run killed half-way resumes to the same records as an uninterrupted one (every random draw
 is seeded from ``(seed, shape id)``, never from the order of processing). One bad shape
-never stops the run. ``shard=(i, n)`` takes every n-th shape starting at ``i`` (0-based),
-so a job array can split the work; the manifest always describes the whole folder.
+never stops the run, but a write that fails (a full disk) stops it, naming the path; the
+records written so far stay valid and a rerun resumes. Arguments are checked before anything
+is created, and a run that leaves its share with no record at all fails. ``shard=(i, n)``
+takes every n-th shape starting at ``i`` (0-based), so a job array can split the work; the
+manifest always describes the whole folder. Worker processes die with the command
+(:mod:`shapehandles.data.workers`).
 """
 
 from __future__ import annotations
@@ -24,7 +28,6 @@ import json
 import os
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +41,7 @@ from shapehandles.data.points import shape_points
 from shapehandles.data.sources import Item, load_shape
 from shapehandles.data.sources.base import seeded_split, unit_hash
 from shapehandles.data.superquadrics import SuperquadricFitConfig, fit_part_superquadrics
+from shapehandles.data.workers import check_parent, run_guarded, start_pool, stop_pool
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import HandleSet, save_handles
 
@@ -157,45 +161,45 @@ def record_paths(out: Path, shape_id: str) -> tuple[Path, Path, Path]:
 
 
 def process_item(item: Item, settings: RecordSettings, out: Path) -> tuple[str, str | None]:
-    """Write one record (points first, JSON last) or a failure marker; returns ``(id, reason | None)``."""
+    """Write one record (points first, JSON last) or a failure marker; returns ``(id, reason | None)``.
+
+    A shape that cannot be made is that shape's failure; a write that fails is not, and raises.
+    """
     js, pts, fail = record_paths(out, item.id)
     try:
         record, points = make_record(item, settings)
-        buf = io.BytesIO()
-        np.save(buf, np.ascontiguousarray(points, dtype=np.float32))
-        atomic.write_bytes(pts, buf.getvalue())
-        save_handles(record, js)
-        fail.unlink(missing_ok=True)
-        return item.id, None
     except Exception as e:  # noqa: BLE001 - one bad shape never stops the run
         reason = str(e) if isinstance(e, ShapeHandlesError) else f"{type(e).__name__}: {e}"
         reason = " ".join(reason.split())[:500]
+        check_parent()
         atomic.write_text(fail, json.dumps({"id": item.id, "source": item.source, "path": item.path, "reason": reason}) + "\n")
         return item.id, reason
-
-
-def _init_worker() -> None:
-    import torch
-
-    torch.set_num_threads(1)
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(points, dtype=np.float32))
+    check_parent()
+    atomic.write_bytes(pts, buf.getvalue())
+    check_parent()
+    save_handles(record, js)
+    fail.unlink(missing_ok=True)
+    return item.id, None
 
 
 def _check_settings(out: Path, settings: RecordSettings) -> None:
+    """Refuse a folder prepared with other settings (nothing is written here)."""
     f = out / "settings.json"
+    if not f.is_file():
+        return
     mine = dataclasses.asdict(settings)
-    if f.is_file():
-        try:
-            theirs = json.loads(f.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as e:
-            raise ShapeHandlesError(f"{f}: cannot read the settings of the earlier run ({e})") from None
-        diff = [k for k in mine if theirs.get(k) != mine[k]]
-        if diff:
-            k = diff[0]
-            raise ShapeHandlesError(
-                f"{out} was prepared with {k}={theirs.get(k)!r}, not {mine[k]!r}: use the same settings or a new folder"
-            )
-    else:
-        atomic.write_text(f, json.dumps(mine, indent=1) + "\n")
+    try:
+        theirs = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise ShapeHandlesError(f"{f}: cannot read the settings of the earlier run ({e})") from None
+    diff = [k for k in mine if theirs.get(k) != mine[k]]
+    if diff:
+        k = diff[0]
+        raise ShapeHandlesError(
+            f"{out} was prepared with {k}={theirs.get(k)!r}, not {mine[k]!r}: use the same settings or a new folder"
+        )
 
 
 def select_shard(items: list[Item], shard: tuple[int, int] | None) -> list[Item]:
@@ -216,43 +220,70 @@ def prepare(
     progress: bool = True,
     run_info: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write the records of ``items`` (this shard's share) into ``out`` and rebuild its manifest."""
+    """Write the records of ``items`` (this shard's share) into ``out`` and rebuild its manifest.
+
+    Raises :class:`ShapeHandlesError` before creating anything for a bad argument, and after
+    the manifest when this share has no record at all (every shape failed).
+    """
     from tqdm import tqdm
 
     settings.check()
     if workers < 1:
         raise ShapeHandlesError(f"--workers must be at least 1, got {workers}")
-    out = atomic.ensure_writable_dir(out)
-    atomic.ensure_writable_dir(out / "shapes")
-    atomic.ensure_writable_dir(out / "failed")
-    _check_settings(out, settings)
     mine = select_shard(items, shard)
+    if not mine:
+        raise ShapeHandlesError(f"--shard {shard[0]}/{shard[1]} selects none of the {len(items)} shapes"
+                                if shard and items else "no shapes to prepare")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ShapeHandlesError(f"output path {out} exists and is not a folder")
+    _check_settings(out, settings)
+    for d in (out, out / "shapes", out / "failed"):
+        atomic.ensure_writable_dir(d)
+    if not (out / "settings.json").is_file():
+        atomic.write_text(out / "settings.json", json.dumps(dataclasses.asdict(settings), indent=1) + "\n")
     todo = [it for it in mine if not record_paths(out, it.id)[0].is_file()]
     t0 = time.time()
     bar = tqdm(total=len(todo), desc=f"prepare {settings.source}", unit="shape", disable=not progress, dynamic_ncols=True)
-    failed_now = 0
-    if workers == 1 or len(todo) <= 1:
-        for it in todo:
-            failed_now += process_item(it, settings, out)[1] is not None
-            bar.update(1)
-    else:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
-            futures = {pool.submit(process_item, it, settings, out): it for it in todo}
-            for fut, it in futures.items():
-                try:
-                    failed_now += fut.result()[1] is not None
-                except BrokenProcessPool:
-                    failed_now += 1
-                    atomic.write_text(record_paths(out, it.id)[2], json.dumps(
-                        {"id": it.id, "source": it.source, "path": it.path, "reason": "a worker process died"}) + "\n")
-                bar.update(1)
-    bar.close()
+    try:
+        failed_now = _process_all(todo, settings, out, workers, bar.update)
+    finally:
+        bar.close()
     info = {"workers": workers, "shard": f"{shard[0]}/{shard[1]}" if shard else None, "processed": len(todo),
             "failed_this_run": failed_now, "seconds": round(time.time() - t0, 3), **(run_info or {})}
-    return write_manifest(out, items, settings, info)
+    manifest = write_manifest(out, items, settings, info)
+    if not any(record_paths(out, it.id)[0].is_file() for it in mine):
+        ids = {it.id for it in mine}
+        first = next((f for f in manifest["failures"] if f.get("id") in ids), {"id": "?", "reason": "?"})
+        raise ShapeHandlesError(f"no shape could be prepared ({len(mine)} failed; first {first['id']}: "
+                                f"{first['reason']}; all reasons in {out / 'manifest.json'})")
+    return manifest
+
+
+def _process_all(todo: list[Item], settings: RecordSettings, out: Path, workers: int, step) -> int:
+    """Process ``todo`` here or in a pool of ``workers``; returns how many failed. ``step()`` per shape."""
+    failed = 0
+    if workers == 1 or len(todo) <= 1:
+        for it in todo:
+            failed += process_item(it, settings, out)[1] is not None
+            step()
+        return failed
+    pool = start_pool(min(workers, len(todo)))
+    try:
+        futures = {pool.submit(run_guarded, process_item, it, settings, out): it for it in todo}
+        for fut, it in futures.items():
+            try:
+                failed += fut.result()[1] is not None
+            except BrokenProcessPool:
+                failed += 1
+                atomic.write_text(record_paths(out, it.id)[2], json.dumps(
+                    {"id": it.id, "source": it.source, "path": it.path, "reason": "a worker process died"}) + "\n")
+            step()
+    except BaseException:  # Ctrl-C, SIGTERM, a failed write: no worker may go on
+        stop_pool(pool)
+        raise
+    pool.shutdown()
+    return failed
 
 
 def write_manifest(out: Path, items: list[Item], settings: RecordSettings, run: dict[str, Any]) -> dict[str, Any]:

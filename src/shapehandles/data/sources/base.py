@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import re
 from dataclasses import dataclass, field
+from pathlib import PurePath
 from typing import Any
 
 import numpy as np
@@ -46,6 +47,12 @@ class Shape:
     cuboids: HandleSet | None = None  # canonical frame; used instead of fitting when present
     closed_parts: bool = False  # parts are closed solids that may overlap: sample the union's surface
     meta: dict[str, Any] = field(default_factory=dict)
+
+
+def is_hidden(rel: str | PurePath) -> bool:
+    """Whether a path (relative to a source's root) is hidden or an archiver's leftover: a name
+    starting with "." (macOS resource forks ``._*`` included) or a ``__MACOSX`` folder."""
+    return any(part.startswith(".") or part == "__MACOSX" for part in PurePath(rel).parts)
 
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")

@@ -1,8 +1,9 @@
 """A folder of the user's own meshes (searched recursively for OBJ/OFF/PLY/STL/GLB/GLTF).
 
-Cuboids need a segmentation: a sidecar ``<mesh stem>.seg`` (one integer per face, PSB style)
-next to the mesh. Sphere-meshes need none. The category is the mesh's first sub-folder
-under the root (``misc`` for meshes directly in it). No official split.
+Cuboids need a segmentation: a sidecar ``<mesh stem>.seg`` (one integer per face, PSB style;
+for polygon meshes one per polygon or per triangle) next to the mesh. Sphere-meshes need none. The category is the mesh's first sub-folder
+under the root (``misc`` for meshes directly in it). Hidden files and folders, macOS resource
+forks (``._*``) and ``__MACOSX`` folders are skipped. No official split.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from shapehandles.data.cuboids import read_seg
 from shapehandles.data.meshes import MESH_SUFFIXES, load_mesh
-from shapehandles.data.sources.base import Item, Shape, safe_id
+from shapehandles.data.sources.base import Item, Shape, is_hidden, safe_id
 from shapehandles.errors import ShapeHandlesError
 
 NAME = "folder"
@@ -21,7 +22,8 @@ def list_items(root: Path) -> list[Item]:
     root = Path(root)
     if not root.is_dir():
         raise ShapeHandlesError(f"mesh folder not found: {root}")
-    files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    files = sorted(p for p in root.rglob("*")
+                   if p.suffix.lower() in MESH_SUFFIXES and not is_hidden(p.relative_to(root)) and p.is_file())
     if not files:
         raise ShapeHandlesError(f"{root}: no mesh files ({', '.join(MESH_SUFFIXES)})")
     items, seen = [], set()
@@ -40,5 +42,5 @@ def load(item: Item) -> Shape:
     path = Path(item.path)
     mesh = load_mesh(path)
     seg = path.with_suffix(".seg")
-    labels = read_seg(seg, len(mesh.faces)) if seg.is_file() else None
+    labels = read_seg(seg, len(mesh.faces), mesh.face_map) if seg.is_file() else None
     return Shape(mesh, labels, meta={"segmentation": seg.name} if labels is not None else {})

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from shapehandles.data.meshes import MESH_SUFFIXES, mesh_from_arrays, read_mesh
-from shapehandles.data.sources.base import SPLITS, Item, Shape, concat_parts
+from shapehandles.data.sources.base import SPLITS, Item, Shape, concat_parts, is_hidden
 from shapehandles.errors import ShapeHandlesError
 
 NAME = "partnet"
@@ -78,7 +78,7 @@ def part_meshes_from_folder(folder: Path) -> tuple[list[tuple[np.ndarray, np.nda
         if not parts:
             raise ShapeHandlesError(f"{hier}: the hierarchy lists no part meshes")
         return parts, names
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES and not is_hidden(p.name))
     if not files:
         raise ShapeHandlesError(f"{folder}: no {HIERARCHY} and no part meshes ({', '.join(MESH_SUFFIXES)})")
     return [read_mesh(p) for p in files], [p.stem for p in files]

@@ -15,7 +15,8 @@ import numpy as np
 
 from shapehandles.data.cuboids import read_seg
 from shapehandles.data.meshes import load_mesh
-from shapehandles.data.sources.base import Item, Shape
+from shapehandles.data.polygons import FaceMap
+from shapehandles.data.sources.base import Item, Shape, is_hidden
 from shapehandles.errors import ShapeHandlesError
 
 NAME = "psb"
@@ -35,7 +36,8 @@ def list_items(root: Path) -> list[Item]:
         raise ShapeHandlesError(f"{root}: not a PSB folder (expected <category>/off/<id>.off)")
     items = []
     for cat in cats:
-        for off in sorted((root / cat / "off").glob("*.off"), key=lambda p: (len(p.stem), p.stem)):
+        offs = (p for p in (root / cat / "off").glob("*.off") if not is_hidden(p.name))
+        for off in sorted(offs, key=lambda p: (len(p.stem), p.stem)):
             items.append(Item(f"psb_{cat}_{off.stem}", cat, NAME, str(off)))
     return items
 
@@ -49,12 +51,12 @@ def seg_files(off: Path) -> list[Path]:
     return [f for _, f in sorted(keyed)]
 
 
-def choose_segmentation(files: list[Path], num_faces: int) -> tuple[Path, np.ndarray]:
+def choose_segmentation(files: list[Path], num_faces: int, face_map: FaceMap | None = None) -> tuple[Path, np.ndarray]:
     """The valid segmentation with the (lower) median segment count; ties -> first in ``files``."""
     valid = []
     for f in files:
         try:
-            labels = read_seg(f, num_faces)
+            labels = read_seg(f, num_faces, face_map)
         except ShapeHandlesError:
             continue
         valid.append((len(np.unique(labels)), len(valid), f, labels))
@@ -72,5 +74,5 @@ def load(item: Item) -> Shape:
     files = seg_files(off)
     if not files:
         raise ShapeHandlesError(f"no segmentation files in {off.parent.parent / 'seg' / off.stem}")
-    seg, labels = choose_segmentation(files, len(mesh.faces))
+    seg, labels = choose_segmentation(files, len(mesh.faces), mesh.face_map)
     return Shape(mesh, labels, meta={"segmentation": seg.name, "segments": int(len(np.unique(labels)))})

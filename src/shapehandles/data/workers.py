@@ -1,0 +1,83 @@
+"""The worker processes of ``prepare --workers N``: they die with the command and never write after it.
+
+Each worker asks for SIGTERM when its parent dies (:mod:`shapehandles.lifeline`), checks before
+every write that its parent is still the one that started it, and ignores Ctrl-C (the parent
+handles it and stops the pool). SIGTERM in the middle of a shape unwinds it, so the atomic
+writes remove their temporaries, then the worker exits; an idle worker exits at once.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, TypeVar
+
+from shapehandles.lifeline import die_with_parent
+
+T = TypeVar("T")
+
+_parent: int | None = None  # set in a worker: the pid of the command that started it
+_busy = False  # a worker is inside a shape (SIGTERM must unwind it, not cut it)
+
+
+class Orphaned(BaseException):
+    """Raised in a worker whose parent is gone (or that is being stopped): unwind and exit."""
+
+
+def check_parent() -> None:
+    """Raise :class:`Orphaned` in a worker whose parent is gone (a no-op outside workers)."""
+    if _parent is not None and os.getppid() != _parent:
+        raise Orphaned
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    if _busy:
+        raise Orphaned
+    os._exit(128 + signum)
+
+
+def _init_worker(parent: int) -> None:
+    global _parent
+    import torch
+
+    torch.set_num_threads(1)
+    _parent = parent
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    die_with_parent(signal.SIGTERM)
+    if os.getppid() != parent:  # the parent died before the request above
+        os._exit(128 + signal.SIGTERM)
+
+
+def run_guarded(fn: Callable[..., T], *args: Any) -> T:
+    """Run ``fn(*args)`` in a worker; exit the worker (after unwinding) if it is orphaned or stopped."""
+    global _busy
+    _busy = True
+    try:
+        return fn(*args)
+    except Orphaned:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _busy = False
+
+
+def start_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes (forked where the platform can) bound to this process."""
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),))
+
+
+def stop_pool(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
+    """Drop the queued work and end the workers now: SIGTERM, then SIGKILL after ``grace`` seconds."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    procs = mp.active_children()
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(grace)
+        if p.is_alive():
+            p.kill()
+            p.join()

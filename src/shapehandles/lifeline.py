@@ -1,0 +1,63 @@
+"""Child processes that die with their parent.
+
+A worker or a background job must not outlive the command that started it, nor write after
+it is gone. On Linux the kernel signals the child when its parent dies (``PR_SET_PDEATHSIG``);
+elsewhere the child watches ``os.getppid()``. Either way the child also checks once, right
+after arranging it, that its parent is still the one that started it (the parent may have
+died before the child got that far).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+
+ENV = "SHAPEHANDLES_PARENT_PID"  # set for a child command by child_env(), read by bind_to_parent()
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+    """Ask the kernel to send ``sig`` to this process when its parent dies; ``False`` where it cannot."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def watch_parent(parent_pid: int, interval: float = 0.5) -> threading.Thread:
+    """Send this process SIGTERM as soon as its parent is no longer ``parent_pid`` (a daemon thread)."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(interval)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    thread = threading.Thread(target=watch, name="parent-watch", daemon=True)
+    thread.start()
+    return thread
+
+
+def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment for a ``shapehandles`` child command that must die with this process."""
+    return {**(os.environ if env is None else env), ENV: str(os.getpid())}
+
+
+def bind_to_parent() -> bool:
+    """In a command started with :func:`child_env`: end (SIGTERM) when that parent dies.
+
+    Returns ``False`` when the parent is already gone. The variable is removed so that this
+    command's own children do not inherit it.
+    """
+    value = os.environ.pop(ENV, "")
+    if not value.isdigit():
+        return True
+    parent = int(value)
+    if not die_with_parent():
+        watch_parent(parent)
+    return os.getppid() == parent
