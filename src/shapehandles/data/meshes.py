@@ -19,7 +19,7 @@ import numpy as np
 
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import Frame
-from shapehandles.data.polygons import FaceMap, fan_triangulate, obj_has_polygons, read_obj_polygons, read_off_polygons
+from shapehandles.data.polygons import FaceMap, fan_triangulate, obj_face_lines, read_obj_polygons, read_off_polygons
 from shapehandles.handles import sample_triangles
 
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
@@ -168,19 +168,14 @@ def read_polygon_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, 
     suffix = p.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise ShapeHandlesError(f"unknown mesh format {suffix or '(no extension)'!r} for {p}; use one of {', '.join(MESH_SUFFIXES)}")
-    polygons = None
-    if suffix in (".off", ".obj"):
-        data = p.read_bytes()
-        if suffix == ".off":
-            fast = _read_off_triangles(data)
-            if fast is not None:
-                return (*check_mesh(*fast, str(p)), None)
-            polygons = read_off_polygons(data)
-        elif obj_has_polygons(data):
-            polygons = read_obj_polygons(data, str(p))
-    if polygons is not None:
-        f, face_map = fan_triangulate(polygons[1])
-        return (*check_mesh(polygons[0], f, str(p)), face_map)
+    data = p.read_bytes() if suffix in (".off", ".obj") else b""
+    if suffix == ".off":
+        fast = _read_off_triangles(data)
+        if fast is not None:
+            return (*check_mesh(*fast, str(p)), None)
+        polygons = read_off_polygons(data)
+        if polygons is not None:
+            return _triangulated(*polygons, str(p))
     import trimesh
 
     try:
@@ -190,7 +185,14 @@ def read_polygon_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, 
         raise ShapeHandlesError(f"cannot read {p} as {suffix[1:].upper()} ({type(e).__name__}: {msg})") from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise ShapeHandlesError(f"{p} holds no triangle mesh (got {type(loaded).__name__})")
+    if suffix == ".obj" and len(loaded.faces) != obj_face_lines(data):  # polygons: trimesh regroups them
+        return _triangulated(*read_obj_polygons(data, str(p)), str(p))
     return (*check_mesh(loaded.vertices, loaded.faces, str(p)), None)
+
+
+def _triangulated(vertices: np.ndarray, polygons: list[list[int]], where: str) -> tuple[np.ndarray, np.ndarray, FaceMap | None]:
+    faces, face_map = fan_triangulate(polygons)
+    return (*check_mesh(vertices, faces, where), face_map)
 
 
 def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:

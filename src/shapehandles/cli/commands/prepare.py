@@ -25,7 +25,8 @@ def main(
 ) -> None:
     """Write OUTPUT/shapes/<id>.json + <id>.points.npy per shape and OUTPUT/manifest.json.
 
-    A rerun skips finished shapes and retries failed ones; one bad shape never stops the run.
+    A rerun skips finished shapes and retries failed ones; one bad shape never stops the run, but
+    a failed write (a full disk) does, and a run that prepares no shape at all exits with an error.
 
     Args:
         source: where the shapes come from (see docs/data.md).
