@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from shapehandles.data.polygons import FaceMap, fan_triangulate, obj_face_lines, read_obj_polygons, read_off_polygons
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import Frame
-from shapehandles.data.polygons import FaceMap, fan_triangulate, obj_face_lines, read_obj_polygons, read_off_polygons
 from shapehandles.handles import sample_triangles
 
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
