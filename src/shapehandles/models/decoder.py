@@ -39,5 +39,9 @@ class SetDecoder(nn.Module):
         nn.init.constant_(last.bias, EXISTENCE_INIT_LOGIT)
 
     def forward(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        raw = torch.tanh(self.params_branch(z)).reshape(z.shape[0], self.num_handles, -1)
-        return self.handle_type.from_raw(raw), torch.sigmoid(self.existence_branch(z))
+        # Under mixed precision the hidden layers run in bf16; the last layers and what follows
+        # run in fp32, so handle parameters and existence keep full precision for the set losses.
+        hp, he = self.params_branch[:-1](z), self.existence_branch[:-1](z)
+        with torch.autocast(device_type=z.device.type, enabled=False):
+            raw = torch.tanh(self.params_branch[-1](hp.float())).reshape(z.shape[0], self.num_handles, -1)
+            return self.handle_type.from_raw(raw), torch.sigmoid(self.existence_branch[-1](he.float()))

@@ -15,6 +15,8 @@ The forward finds the extreme point of each (set, channel) in chunks, with no au
 then recomputes ``h*`` at the gathered points with autograd. Gradients reach ``x`` through those
 points and through ``mean_x, cov_x``: exactly the plain block's gradients, up to rounding (and
 which point wins an exact tie). Running statistics are updated as ``nn.BatchNorm1d`` does.
+Under bf16 autocast only the search runs in bf16 (a near-tie may pick the runner-up point); the
+statistics and ``h*`` stay fp32.
 """
 
 from __future__ import annotations
@@ -36,13 +38,19 @@ def extreme_points(x: torch.Tensor, weight: torch.Tensor, largest: torch.Tensor)
 
 
 def batch_moments(flat: torch.Tensor, linear: nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean and biased variance of ``linear(flat)`` over the rows, from ``flat``'s mean and covariance."""
-    mean_x = flat.mean(dim=0)
-    centred = flat - mean_x
-    cov_x = centred.T @ centred / flat.shape[0]
-    mean_h = linear.weight @ mean_x + linear.bias
-    var_h = ((linear.weight @ cov_x) * linear.weight).sum(dim=1)
-    return mean_h, var_h
+    """Mean and biased variance of ``linear(flat)`` over the rows, from ``flat``'s mean and covariance.
+
+    Always in fp32 (or the input's wider dtype), also under autocast: bf16 statistics would
+    shift every normalised value by up to 0.4 %.
+    """
+    with torch.autocast(device_type=flat.device.type, enabled=False):
+        flat = flat.float() if flat.dtype in (torch.bfloat16, torch.float16) else flat
+        mean_x = flat.mean(dim=0)
+        centred = flat - mean_x
+        cov_x = centred.T @ centred / flat.shape[0]
+        mean_h = linear.weight @ mean_x + linear.bias
+        var_h = ((linear.weight @ cov_x) * linear.weight).sum(dim=1)
+        return mean_h, var_h
 
 
 def update_running_stats(bn: nn.BatchNorm1d, mean: torch.Tensor, var: torch.Tensor, n: int) -> None:
@@ -73,5 +81,6 @@ def linear_bn_relu_max(x: torch.Tensor, linear: nn.Linear, bn: nn.BatchNorm1d) -
     with torch.no_grad():
         idx = extreme_points(x.detach(), linear.weight.detach(), scale.detach() >= 0)
     picked = torch.gather(x, 1, idx[..., None].expand(b, idx.shape[1], c_in))  # (B, C, C_in)
-    h = torch.einsum("bci,ci->bc", picked, linear.weight) + linear.bias
-    return torch.relu(scale * h + shift)
+    with torch.autocast(device_type=x.device.type, enabled=False):  # B x C values: fp32 is cheap
+        h = torch.einsum("bci,ci->bc", picked.to(linear.weight.dtype), linear.weight) + linear.bias
+        return torch.relu(scale * h + shift)

@@ -37,19 +37,27 @@ class PointNetEncoder(nn.Module):
         self.features = mlp([in_dim, *widths, out_dim])
         self.fused = fused  # the fused last block for unmasked input (same values, far less memory traffic)
 
+    def per_element(self, x: torch.Tensor, layers: slice = slice(None)) -> torch.Tensor:
+        """The MLP's ``layers`` on ``(V, in_dim)`` elements. The first layer runs in fp32 even under
+        autocast: rounding raw coordinates to bf16 (0.4 %) alone made a toy overfit 4x worse."""
+        first, *rest = list(self.features)[layers]
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            h = first(x)
+        return nn.Sequential(*rest)(h)
+
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         b, p, _ = x.shape
         if mask is None and self.fused:
-            *head, linear, bn, _relu = self.features
-            f = nn.Sequential(*head)(x.reshape(b * p, -1)).reshape(b, p, -1)
+            *_, linear, bn, _relu = self.features
+            f = self.per_element(x.reshape(b * p, -1), slice(0, -3)).reshape(b, p, -1)
             return linear_bn_relu_max(f, linear, bn)
         if mask is None:
-            f = self.features(x.reshape(b * p, -1)).reshape(b, p, -1)
+            f = self.per_element(x.reshape(b * p, -1)).reshape(b, p, -1)
             return f.max(dim=1).values
         mask = mask.to(torch.bool)
         if not bool(mask.any(dim=1).all()):
             raise ValueError("every set in the batch needs at least one element")
-        f = self.features(x[mask])  # (V, out_dim): only the real elements
+        f = self.per_element(x[mask])  # (V, out_dim): only the real elements
         full = f.new_full((b, p, self.out_dim), float("-inf"))
         full = full.masked_scatter(mask[..., None].expand_as(full), f)
         return full.max(dim=1).values

@@ -19,6 +19,7 @@ import tyro
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handles import get_handle_type, handle_type_names
 from shapehandles.models.handle_model import KINDS
+from shapehandles.train.precision import Precision
 
 Schedule = Literal["alternating", "joint"]
 Similarity = Literal["field", "l2"]
@@ -65,6 +66,9 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 10
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    precision: Precision = "auto"
+    """Networks under bf16 autocast. auto: the parser's, where the CPU has AMX / AVX-512-BF16 or the
+    GPU bf16; fp32 switches it off. Set losses and optimiser are always fp32 (docs/training.md)."""
 
     def validate(self) -> "TrainConfig":
         """Raise one clear line for a value that cannot work."""
@@ -108,6 +112,7 @@ class TrainConfig:
         if unknown:
             raise ShapeHandlesError(f"{where}: unknown config field(s) {', '.join(unknown)}")
         kw = dict(obj)
+        kw.setdefault("precision", "fp32")  # configs written before mixed precision trained in fp32
         for k in ("data", "out"):
             if kw.get(k) is not None:
                 kw[k] = Path(kw[k])
@@ -121,7 +126,7 @@ class TrainConfig:
 
 
 # Fields that may change between a run and its resume without changing the results' meaning.
-RESUMABLE_FIELDS = ("data", "out", "device", "log_every", "checkpoint_every")
+RESUMABLE_FIELDS = ("data", "out", "device", "precision", "log_every", "checkpoint_every")
 
 
 def _preset(name: str, **kw: Any) -> TrainConfig:

@@ -28,7 +28,7 @@ from shapehandles.handles import get_handle_type
 from shapehandles.kernels.similarity import probe_grid
 from shapehandles.models import HandleModel
 from shapehandles.train import checkpoint as ckpt_io
-from shapehandles.train import metrics
+from shapehandles.train import metrics, precision
 from shapehandles.train.config import TrainConfig
 from shapehandles.train.data import ShapeDataset, ShapeStream, open_dataset, seed_of, type_name
 from shapehandles.train.distributed import DistContext, setup
@@ -91,6 +91,7 @@ class Trainer:
         self.progress = progress and self.ctx.is_main
         self.handle_type = get_handle_type(config.handle_type)
         self.model = build_model(config).to(self.device)
+        self.autocast_dtype = precision.resolve(config.precision, self.device, large_inputs=config.kind == "parser")
         self.probes = probe_grid(config.probes_per_axis, device=self.device)
         self.stream = ShapeStream(
             dataset, config.batch_size, config.seed, config.num_points, self.ctx.rank, self.ctx.world
@@ -130,7 +131,9 @@ class Trainer:
             noise_gen = torch.Generator(device=self.device).manual_seed(seed_of(cfg.seed, step, self.ctx.rank, 2))
             shape = (x.shape[0], cfg.latent_dim)
             noise = torch.randn(shape, generator=noise_gen, device=self.device) * cfg.vae_c**0.5
-        z, params, existence = net(x, mask, noise)
+        with precision.autocast(self.device, self.autocast_dtype):
+            z, params, existence = net(x, mask, noise)
+        z = z.float()  # the regulariser and the set losses run in fp32
         p, c = losses.reconstruction_terms(
             params, existence, batch["params"], self.handle_type, self.probes, batch["mask"], cfg.similarity,
             fused=cfg.fused_loss,
