@@ -8,6 +8,7 @@ files are checked. CI needs ``apt-get install -y --no-install-recommends chromiu
 from __future__ import annotations
 
 import colorsys
+import re
 import time
 from pathlib import Path
 
@@ -120,43 +121,64 @@ def _hue_pixels(png: bytes, rgb) -> int:
     return int(((np.minimum(dh, 1 - dh) < 0.03) & (hsv[..., 1] > 0.3)).sum())
 
 
+def _shape_rows(page) -> tuple[int, int, int]:
+    """``(top, bottom, height)`` of the clearly coloured pixels of the 3D view alone (panels hidden)."""
+    import io
+
+    from PIL import Image
+
+    style = page.add_style_tag(content="* { visibility: hidden !important; } canvas { visibility: visible !important; }")
+    time.sleep(0.3)
+    hsv = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("HSV"), dtype=float) / 255.0
+    style.evaluate("e => e.remove()")
+    rows = np.flatnonzero((hsv[..., 1] > 0.3).any(axis=1))
+    return int(rows.min()), int(rows.max()), hsv.shape[0]
+
+
 def test_edit_in_the_browser_then_save_and_undo(browser, tmp_path):
     editor = _start(tmp_path, _chair())
     out = tmp_path / "out.json"
     try:
         page, blocked = _open(browser, editor)
         assert _hue_pixels(page.screenshot(), handle_colors(6)[1]) > 2000  # the back (handle 1) is on screen
+        # The camera fits the chair: it filled 40% of the view's height before (issue #18), now about 80%.
+        top, bottom, height = _shape_rows(page)
+        assert 0 < top and bottom < height - 1, (top, bottom)  # nothing cut off
+        assert bottom - top > 0.6 * height, (top, bottom, height)
 
         _select(page, 1)
         _wait(lambda: editor.state.selected == 1, "the selection to reach the server")
         _set_slider(page, "half-extent y", 0.25)
         _wait(lambda: editor.state.handles.params[1, 4] == 0.25, "the slider edit to reach the server")
 
-        # Drag the gizmo's x arrow towards -x (leftwards on screen, away from the panel).
+        # Drag the gizmo's z arrow (it points left on screen, away from the panel) along itself, towards +z.
         canvas = page.locator("canvas").first.bounding_box()
         centre = editor.state.handles.params[1, 0:3]
-        grip = _screen_point(editor, centre + [0.8 * 0.6, 0, 0], canvas)  # gizmo scale 0.6 for this box
+        grip = np.array(_screen_point(editor, centre + [0, 0, 0.8 * 0.6], canvas))  # gizmo scale 0.6 for this box
+        ahead = np.array(_screen_point(editor, centre + [0, 0, 1.2 * 0.6], canvas)) - grip
         page.mouse.move(*grip)
+        time.sleep(0.2)  # let the gizmo see the hover before the press (software WebGL on a busy CPU is slow)
         page.mouse.down()
         for k in range(1, 11):
-            page.mouse.move(grip[0] - 8 * k, grip[1])
+            page.mouse.move(*(grip + 0.1 * k * ahead))
             time.sleep(0.03)
         page.mouse.up()
-        _wait(lambda: editor.state.handles.params[1, 0] < -0.05, "the gizmo drag to move the back along -x")
+        _wait(lambda: editor.state.handles.params[1, 2] > -0.3, "the gizmo drag to move the back along +z")
         shot = page.screenshot(path=str(tmp_path / "editor.png"))
 
         page.get_by_role("button", name="Save").click()
         _wait(lambda: out.exists(), "Save to write the file")
         saved = load_handles(out)
         moved = saved.params[1]
-        assert moved[0] < -0.05 and np.allclose(moved[1:3], [0.45, -0.35], atol=1e-6), moved
+        assert moved[2] > -0.3 and np.allclose(moved[0:2], [0, 0.45], atol=1e-6), moved
         assert np.allclose(moved[3:6], [0.4, 0.25, 0.05]) and np.allclose(moved[6:12], [1, 0, 0, 0, 1, 0], atol=1e-6)
         assert np.array_equal(saved.params[[0, 2, 3, 4, 5]], _chair().params[[0, 2, 3, 4, 5]])
         page.get_by_text("Saved").wait_for()
 
         # Undo takes back the drag (one step), not the slider; saving again shows it.
         page.get_by_role("button", name="Undo").click()
-        _wait(lambda: editor.state.handles.params[1, 0] == 0.0, "Undo to restore the position")
+        _wait(lambda: editor.state.handles.params[1, 2] == -0.35, "Undo to restore the position")
+        page.get_by_text("Undone: back to before the last step (1 more to undo).").wait_for()  # not a stale "Saved"
         stamp = out.stat().st_mtime_ns
         page.get_by_role("button", name="Save").click()
         _wait(lambda: out.stat().st_mtime_ns != stamp, "the second Save")
@@ -201,6 +223,31 @@ def test_superquadric_pose_gizmo_and_exponent_slider(browser, tmp_path):
         page.get_by_role("button", name="Save").click()
         _wait(lambda: (tmp_path / "out.json").exists(), "Save to write the file")
         assert np.allclose(load_handles(tmp_path / "out.json").params[0], [*hs.params[0, :13], 0.3])
+        assert blocked == []
+        page.close()
+    finally:
+        editor.close()
+
+
+def test_sliders_read_round_numbers_and_clamp_typed_values(browser, tmp_path):
+    """Slider labels read "1.984934"; typing 50 made a part 100 units long (issue #18)."""
+    hs = _chair()
+    hs.params[0, 3] = 0.992467  # a seat half-extent that made the slider's range end 1.984934
+    editor = _start(tmp_path, hs)
+    try:
+        page, blocked = _open(browser, editor)
+        _select(page, 0)
+        _wait(lambda: editor.state.selected == 0, "the selection to reach the server")
+        row = page.locator("div", has=page.get_by_text("half-extent x", exact=True)).filter(has=page.locator("input")).last
+        box = row.locator("input:not([type=hidden])").last
+        _wait(lambda: box.input_value() == "0.992", "the rounded value in the number box")
+        labels = row.inner_text()
+        assert "2" in labels.split() and not re.search(r"\d\.\d{4,}", labels), labels
+        _set_slider(page, "half-extent x", 50)
+        _wait(lambda: editor.state.handles.params[0, 3] == 2.0, "the typed value, clamped to the slider's end")
+        _wait(lambda: box.input_value() == "2", "the clamped value shown in the number box")
+        page.get_by_role("button", name="Undo").click()
+        _wait(lambda: editor.state.handles.params[0, 3] == 0.992467, "Undo")
         assert blocked == []
         page.close()
     finally:

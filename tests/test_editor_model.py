@@ -6,6 +6,7 @@ call, and each result must be exactly what the applications layer gives for the 
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -80,3 +81,55 @@ def _sample_then_complete(editor) -> None:
     assert editor.state.selected is None and editor.status.startswith(f"Completed from handle {i}")
     editor.save()
     assert np.array_equal(load_handles(editor.state.output).params, expected.params)
+
+
+def test_the_model_is_warmed_up_when_the_editor_starts(vae_path, data, tmp_path):
+    """The first model action took 9.9 s cold (issue #18): one throw-away call runs in the background
+    at start, leaves the set alone, and a click meanwhile waits for it instead of being refused."""
+    from shapehandles.editor import jobs
+
+    src = data / "shapes" / "toy03.json"
+    editor = start_editor(src, tmp_path / "out.json", checkpoint=vae_path, port=0)
+    try:
+        assert editor.status.startswith(jobs.WARMING) or editor.status == jobs.READY
+        assert editor.wait_ready(60) and editor.status == jobs.READY
+        assert editor.state.undo_steps == 0 and np.array_equal(editor.state.handles.params, load_handles(src).params)
+    finally:
+        editor.close()
+    editor = start_editor(src, tmp_path / "out.json", checkpoint=vae_path, port=0)
+    try:
+        with torch_threads():
+            assert editor._jobs.submit(editor.sample, "Sampling...")  # queued behind the warm-up
+            end = time.monotonic() + 60
+            while not editor.status.startswith("Sampled") and time.monotonic() < end:
+                time.sleep(0.02)
+        assert editor.status == "Sampled a new shape (seed 1)." and editor.wait_ready(0)
+    finally:
+        editor.close()
+
+
+def test_ctrl_c_during_the_warm_up_stops_cleanly(vae_path, data, tmp_path):
+    """The command says what it loads, and stopping while the warm-up call runs exits 0 (no abort in torch)."""
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shapehandles.cli.main", "editor", str(data / "shapes" / "toy03.json"),
+         "--checkpoint", str(vae_path), "--port", "0", "-o", str(tmp_path / "out.json")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+    try:
+        line = proc.stdout.readline()
+        assert re.match(r"editor running at http://127\.0\.0\.1:\d+", line), line
+        proc.send_signal(signal.SIGINT)  # the warm-up call has just started in the background
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+    assert proc.returncode == 0, err
+    assert "editor stopped" in out
+    assert err.strip() == f"loading 4 cuboid handles from {data / 'shapes' / 'toy03.json'}", err

@@ -203,3 +203,29 @@ def test_superquadric_exponent_edits_clamp_refuse_and_undo():
     while s.undo():
         pass
     assert s.handles.params[0].tolist() == rows[0]
+
+
+def test_a_replaced_set_keeps_each_handles_colour_and_undo_restores_them():
+    """Colours followed the slot, so a model result recoloured the whole shape (issue #18)."""
+    s = EditorState(_cuboids(), "unused.json")
+    assert s.colors.tolist() == [0, 1, 2][: len(s.handles)]
+    seat, back = _cuboids().params
+    moved_back = back.copy()
+    moved_back[1] += 0.05  # the model nudges the back a little
+    far = seat.copy()
+    far[0:3] = [3.0, 3.0, 3.0]  # and adds a handle nowhere near the old ones
+    # A decoded set: other slot order, a slot that does not exist, a new handle.
+    result = HandleSet("cuboid", np.array([far, moved_back, seat, seat]), np.array([1.0, 1.0, 0.0, 1.0]))
+    s.replace(result)
+    assert s.colors[1] == 1 and s.colors[3] == 0  # the back and the seat keep their colours
+    assert s.colors[0] not in (0, 1) and len(set(s.colors.tolist())) == 4  # the new handle gets a colour of its own
+    assert s.undo() and s.colors.tolist() == [0, 1] and s.undo_steps == 0
+
+
+def test_colours_stay_with_the_slots_when_the_sets_are_too_big_to_match():
+    from shapehandles.editor import state as st
+
+    big = HandleSet("cuboid", np.tile(_cuboids().params[:1], (1500, 1)))
+    s = EditorState(big, "unused.json")
+    s.replace(HandleSet("cuboid", big.params[::-1].copy()))
+    assert len(big) ** 2 > st.MATCH_LIMIT and s.colors.tolist() == list(range(1500))

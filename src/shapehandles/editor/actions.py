@@ -11,7 +11,10 @@ from pathlib import Path
 from typing import Any
 
 from shapehandles.errors import ShapeHandlesError
-from shapehandles.handle_file import HandleSet
+from shapehandles.handle_file import EXISTS, HandleSet
+
+
+WARM_UP_STEPS = 2  # enough to run every part of a model call once
 
 
 @dataclass
@@ -37,6 +40,16 @@ class ModelActions:
                 f"checkpoint {checkpoint} generates {type_name(model)} handles, the file holds {handle_type} handles"
             )
         return cls(model, apps.DEFAULT_EDIT_GAMMA, apps.DEFAULT_COMPLETE_GAMMA)
+
+    def warm_up(self, handles: HandleSet) -> None:
+        """A throw-away adapt of ``handles`` (or of a sample when none exists), two optimiser steps
+        long: the first model call of a process pays for lazy imports and first-use set-up (most
+        of its 9.9 s cold for the demo's VAE), and a user's first click should not."""
+        from shapehandles import apps
+
+        shape = handles if (handles.existence > EXISTS).any() else self.sample(seed=0)
+        config = apps.EditConfig(gamma=self.edit_gamma, optimiser=apps.OptimiserConfig(steps=WARM_UP_STEPS))
+        apps.edit(self.model, shape, shape, config=config)
 
     def adapt(self, original: HandleSet, edited: HandleSet, gamma: float | None = None) -> HandleSet:
         """``z* = argmin C(z, A') + gamma ||z - z_A||``, decoded (paper Eq. 7)."""

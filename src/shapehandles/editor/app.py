@@ -3,57 +3,69 @@
 The scene shows every existing handle as a coloured mesh (canonical frame, +Y up). Click a
 handle (or pick it in the "Handle" list) to select it: a cuboid or superquadric gets a
 move/rotate gizmo and half-extent sliders (a superquadric also its two exponents), a
-sphere-triangle one move gizmo per sphere and radius sliders. With a VAE checkpoint, "Adapt rest of shape" re-fits the whole set to the
-edits (paper Eq. 7) and "Sample" / "Complete from selected" call the other latent-space
-applications.
+sphere-triangle one move gizmo per sphere and radius sliders (:mod:`~shapehandles.editor.view`:
+round ranges, typed values clamped; the camera fits the shape). With a VAE checkpoint, "Adapt
+rest of shape" re-fits the whole set to the edits (paper Eq. 7) and "Sample" / "Complete from
+selected" call the other latent-space applications, one at a time on a worker thread, after a
+warm-up call made at start (:mod:`~shapehandles.editor.jobs`). A handle keeps its colour when a
+model result replaces the set (:func:`~shapehandles.editor.state.carry_colors`).
+
+Big files stay usable: a redraw sends only the handles whose parameters or colour changed,
+and drawing thousands of handles shows a progress bar on stderr.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
-import threading
+import sys
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from shapehandles.editor.actions import ModelActions
-from shapehandles.editor.state import (
-    BOX_LAYOUT_TYPES,
-    EXPONENT_RANGE,
-    MIN_SIZE,
-    EditorState,
-    cuboid_pose,
-    sphere_centres,
-)
+from shapehandles.editor.jobs import Jobs
+from shapehandles.editor.state import BOX_LAYOUT_TYPES, EditorState, cuboid_pose, sphere_centres
+from shapehandles.editor.view import EXPONENT_SLIDER, SliderSpec, fit_camera, nice_ceil, size_slider
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.viz.colors import handle_colors
-from shapehandles.viz.export import handle_meshes
 
 NONE = "none"
 SELECTED_COLOR = (20, 20, 20)
+PROGRESS_FROM = 500  # handles to draw at once from which a progress bar shows
+ADAPTING = "Adapting the rest of the shape..."
 
 
 class Editor:
     """One editor session: a viser server showing and editing ``state``'s handle set."""
 
     def __init__(
-        self, state: EditorState, server, actions: ModelActions | None = None, title: str = "", plain_lighting: bool = False
+        self,
+        state: EditorState,
+        server,
+        actions: ModelActions | None = None,
+        title: str = "",
+        plain_lighting: bool = False,
+        progress: bool | None = False,
     ) -> None:
+        """``progress``: a bar on stderr while drawing many handles (``None``: when stderr is a terminal)."""
         self.state = state
         self.server = server
         self.actions = actions
+        self._progress = progress
         self._meshes: dict[int, object] = {}
+        self._drawn: dict[int, tuple[bytes, tuple[int, int, int]]] = {}  # slot -> what its mesh shows
+        self._palette = handle_colors(max(len(state.handles), 1))
         self._gizmos: list = []
         self._selection_folder = None
         self._overlay = None
-        self._worker = ThreadPoolExecutor(max_workers=1)  # model calls, one at a time, off the event loop
-        self._busy = threading.Lock()
         self._build_scene(plain_lighting)
         self._build_gui(title)
+        self._jobs = Jobs(self._status)
         self.redraw()
+        if actions is not None:
+            self._jobs.warm_up(lambda: actions.warm_up(self.state.snapshot()))
 
     # --- scene ---------------------------------------------------------------------------
 
@@ -64,45 +76,81 @@ class Editor:
             scene.configure_environment_map(None)
             scene.configure_default_lights(cast_shadow=False)
             scene.add_light_hemisphere("/light", sky_color=(255, 255, 255), ground_color=(90, 90, 90), intensity=1.2)
-        scene.add_grid("/grid", width=2.0, height=2.0, plane="xz", cell_size=0.1, section_size=0.5, position=(0, -1, 0))
-        self.server.initial_camera.position = (1.8, 1.2, 2.4)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
-        self.server.initial_camera.up = (0.0, 1.0, 0.0)
+        lo, hi = self._bounds()
+        size = nice_ceil(2.0 * float(np.max(hi - lo)) or 2.0)  # a floor twice the shape's size, under it
+        centre = 0.5 * (lo + hi)
+        scene.add_grid(
+            "/grid", width=size, height=size, plane="xz", cell_size=size / 20, section_size=size / 4,
+            position=(centre[0], lo[1], centre[2]),
+        )
+        camera = self.server.initial_camera
+        camera.position, camera.look_at = fit_camera(lo, hi, fov=camera.fov)
+        camera.up = (0.0, 1.0, 0.0)
 
-    def _colors(self) -> np.ndarray:
-        return handle_colors(len(self.state.handles))[:, :3]
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The axis-aligned box of the existing handles (the unit cube around the origin if none)."""
+        from shapehandles.eval.occupancy import BOUNDS
 
-    def _draw_handle(self, index: int, vertices: np.ndarray, faces: np.ndarray) -> None:
-        color = tuple(int(c) for c in self._colors()[index])
+        hs = self.state.handles.existing()
+        if len(hs) == 0:
+            return -np.ones(3), np.ones(3)
+        box = BOUNDS[hs.type](hs.params)
+        return box[:, 0].min(0), box[:, 1].max(0)
+
+    def _color(self, index: int) -> tuple[int, int, int]:
+        """The colour of slot ``index``: its palette entry in the state (it follows a replaced handle)."""
+        k = int(self.state.colors[index])
+        if k >= len(self._palette):
+            self._palette = handle_colors(max(2 * len(self._palette), k + 1))
+        return tuple(int(c) for c in self._palette[k, :3])
+
+    def _draw_handle(self, index: int) -> None:
+        params = self.state.handles.params[index]
+        color = self._color(index)
+        v, f = self.state.handles.handle_type.mesh(params)
         mesh = self.server.scene.add_mesh_simple(
-            f"/handles/{index}", vertices.astype(np.float32), faces.astype(np.uint32), color=color, flat_shading=True
+            f"/handles/{index}", v.astype(np.float32), f.astype(np.uint32), color=color, flat_shading=True
         )
         mesh.on_click(lambda _event, i=index: self._select(i))
         self._meshes[index] = mesh
-        if index == self.state.selected:
+        self._drawn[index] = (params.tobytes(), color)
+
+    def _draw_overlay(self) -> None:
+        if self._overlay is not None:
+            self._overlay.remove()
+            self._overlay = None
+        i = self.state.selected
+        if i is not None:
+            v, f = self.state.handles.handle_type.mesh(self.state.handles.params[i])
             self._overlay = self.server.scene.add_mesh_simple(
-                "/selection", vertices.astype(np.float32), faces.astype(np.uint32), color=SELECTED_COLOR, wireframe=True, opacity=0.35
+                "/selection", v.astype(np.float32), f.astype(np.uint32), color=SELECTED_COLOR, wireframe=True, opacity=0.35
             )
 
-    def _redraw_one(self, index: int) -> None:
-        ht = self.state.handles.handle_type
-        self._draw_handle(index, *ht.mesh(self.state.handles.params[index]))
+    def _bar(self, items: list[int]):
+        """``items`` with a progress bar on stderr when there are many (see ``progress``)."""
+        from tqdm import tqdm
+
+        if len(items) < PROGRESS_FROM or self._progress is False:
+            return items
+        disable = None if self._progress is None else False
+        return tqdm(items, desc="drawing handles", unit="handle", file=sys.stderr, leave=False, disable=disable)
 
     def redraw(self) -> None:
-        """Rebuild every mesh, the selection's gizmos and widgets, and the buttons' states."""
+        """Update the meshes that changed, the selection's gizmos and widgets, and the buttons' states."""
         with self.state.lock:
-            parts = handle_meshes(self.state.handles)
+            hs = self.state.handles
+            want = {i: (hs.params[i].tobytes(), self._color(i)) for i in self.state.existing()}
             with self.server.atomic():
-                for i in set(self._meshes) - {i for _, _, i in parts}:
+                for i in set(self._drawn) - set(want):
                     self._meshes.pop(i).remove()
-                if self._overlay is not None:
-                    self._overlay.remove()
-                    self._overlay = None
-                for v, f, i in parts:
-                    self._draw_handle(i, v, f)
+                    del self._drawn[i]
+                for i in self._bar([i for i, shown in want.items() if self._drawn.get(i) != shown]):
+                    self._draw_handle(i)
+                self._draw_overlay()
             self._rebuild_selection()
-            options = [NONE] + [str(i) for i in self.state.existing()]
-            self._dropdown.options = options
+            options = [NONE] + [str(i) for i in want]
+            if list(self._dropdown.options) != options:  # thousands of options: send them only when they change
+                self._dropdown.options = options
             self._dropdown.value = NONE if self.state.selected is None else str(self.state.selected)
             self._undo_button.disabled = not self.state.can_undo
             self._header.content = (
@@ -141,12 +189,11 @@ class Editor:
                 g.on_update(self._on_gizmo(lambda pos, q: self.state.set_pose(i, pos, q)))
                 self._gizmos.append(g)
                 for axis, name in enumerate("xyz"):
-                    s = gui.add_slider(f"half-extent {name}", MIN_SIZE, max(1.0, 2 * p[3 + axis]), 0.005, float(p[3 + axis]))
-                    s.on_update(self._on_slider(lambda v, axis=axis: self._set_half_extent(i, axis, v)))
+                    self._slider(f"half-extent {name}", size_slider(p[3 + axis], 1.0), p[3 + axis],
+                                 lambda v, axis=axis: self._set_half_extent(i, axis, v))
                 if self.state.handles.type == "superquadric":
                     for k, name in enumerate(("e1 (along z)", "e2 (in xy)")):
-                        s = gui.add_slider(f"shape {name}", *EXPONENT_RANGE, 0.01, float(p[12 + k]))
-                        s.on_update(self._on_slider(lambda v, k=k: self.state.set_exponent(i, k, v)))
+                        self._slider(f"shape {name}", EXPONENT_SLIDER, p[12 + k], lambda v, k=k: self.state.set_exponent(i, k, v))
             else:
                 for k, c in enumerate(sphere_centres(p)):
                     g = scene.add_transform_controls(
@@ -155,10 +202,9 @@ class Editor:
                     g.on_update(self._on_gizmo(lambda pos, _q, k=k: self.state.set_centre(i, k, pos)))
                     self._gizmos.append(g)
                 for k in range(3):
-                    s = gui.add_slider(f"radius {k + 1}", MIN_SIZE, max(0.5, 2 * p[k]), 0.0025, float(p[k]))
-                    s.on_update(self._on_slider(lambda v, k=k: self.state.set_radius(i, k, v)))
+                    self._slider(f"radius {k + 1}", size_slider(p[k], 0.5), p[k], lambda v, k=k: self.state.set_radius(i, k, v))
             remove = gui.add_button("Remove handle", color="red", icon="trash")
-            remove.on_click(lambda _e: self._do(lambda: self.state.remove(i)))
+            remove.on_click(lambda _e: self.remove(i))
 
     def _on_gizmo(self, apply: Callable[[np.ndarray, np.ndarray], None]):
         async def callback(event) -> None:  # async keeps start/update/end in order
@@ -174,27 +220,30 @@ class Editor:
                 self.state.end_gesture()
                 self._undo_button.disabled = not self.state.can_undo
                 if self.actions is not None and self._live.value:
-                    self._submit(self.adapt)
+                    self._jobs.submit(self.adapt, ADAPTING)
 
         return callback
 
     def _refresh_selected(self) -> None:
-        i = self.state.selected
-        if self._overlay is not None:
-            self._overlay.remove()
-            self._overlay = None
-        self._redraw_one(i)
+        self._draw_handle(self.state.selected)
+        self._draw_overlay()
 
-    def _on_slider(self, apply: Callable[[float], None]):
+    def _slider(self, label: str, spec: SliderSpec, value: float, apply: Callable[[float], None]) -> None:
+        """A slider showing ``value`` rounded; what it sends is clamped to its range before ``apply``."""
+        s = self.server.gui.add_slider(label, spec.lo, spec.hi, spec.step, spec.clamp(value))
+
         async def callback(event) -> None:  # async: a drag's values arrive in order
             if event.client is None:  # our own assignment, not the user's
                 return
+            v = spec.clamp(event.target.value)
+            if v != event.target.value:  # a number box typed beyond the range: show what was applied
+                event.target.value = v
             with self.state.lock:
-                apply(float(event.target.value))
+                apply(v)
                 self._refresh_selected()
             self._undo_button.disabled = False
 
-        return callback
+        s.on_update(callback)
 
     def _set_half_extent(self, index: int, axis: int, value: float) -> None:
         l = self.state.handles.params[index, 3:6].copy()
@@ -217,7 +266,7 @@ class Editor:
             self._select(None if v == NONE else int(v))
 
         self._undo_button = gui.add_button("Undo", icon="arrow-back-up", disabled=True, order=2)
-        self._undo_button.on_click(lambda _e: self._do(self.state.undo))
+        self._undo_button.on_click(lambda _e: self.undo())
         self._save_button = gui.add_button("Save", icon="device-floppy", order=3)
         self._save_button.on_click(lambda _e: self.save())
         self._status = gui.add_markdown(f"Save writes `{self.state.output.name}`.", order=4)
@@ -227,28 +276,39 @@ class Editor:
                     "edit gamma", self.actions.edit_gamma, min=0.0, step=0.01, hint="weight of ||z - z_A|| (Eq. 7)"
                 )
                 adapt = gui.add_button("Adapt rest of shape", icon="wand")
-                adapt.on_click(lambda _e: self._submit(self.adapt))
+                adapt.on_click(lambda _e: self._jobs.submit(self.adapt, ADAPTING))
                 self._live = gui.add_checkbox("Adapt on release", False)
                 sample = gui.add_button("Sample", icon="dice")
-                sample.on_click(lambda _e: self._submit(self.sample))
+                sample.on_click(lambda _e: self._jobs.submit(self.sample, "Sampling a new shape..."))
                 self._complete_gamma = gui.add_number(
                     "complete gamma", self.actions.complete_gamma, min=0.0, step=0.01, hint="weight of sum e_i (Eq. 6)"
                 )
                 complete = gui.add_button("Complete from selected", icon="puzzle")
-                complete.on_click(lambda _e: self._submit(self.complete))
+                complete.on_click(lambda _e: self._jobs.submit(self.complete, "Completing from the selected handle..."))
                 self._seed = 0
 
     @property
     def status(self) -> str:
-        """The panel's status line (last save, model result or error)."""
-        return self._status.content
+        """The panel's status line: the running model job, then the last result, save or error."""
+        return self._jobs.text
 
     def _say(self, text: str) -> None:
-        self._status.content = text
+        self._jobs.say(text)
 
-    def _do(self, action: Callable[[], object]) -> None:
+    def undo(self) -> None:
+        """Take back the last edit step (the Undo button) and say so."""
+        if self.state.undo():
+            left = self.state.undo_steps
+            self._say(f"Undone: back to before the last step ({left} more to undo)." if left else "Undone: back to the start.")
+        else:
+            self._say("Nothing to undo.")
+        self.redraw()
+
+    def remove(self, index: int) -> None:
+        """Delete handle ``index`` (the Remove button)."""
         try:
-            action()
+            self.state.remove(index)
+            self._say(f"Removed handle {index}. Undo brings it back.")
         except ShapeHandlesError as e:
             self._say(f"**error:** {e}")
         self.redraw()
@@ -262,49 +322,37 @@ class Editor:
             return
         self._say(f"Saved `{path.name}`.")
 
-    # --- model actions (the buttons run them one at a time on the worker thread) ----------
+    # --- model actions (the buttons queue them on the jobs' worker thread) ----------------
 
-    def _submit(self, job: Callable[[], None]) -> None:
-        if not self._busy.acquire(blocking=False):
-            self._say("The model is still busy; try again when it finishes.")
-            return
-
-        def run() -> None:
-            try:
-                job()
-            except ShapeHandlesError as e:
-                self._say(f"**error:** {e}")
-            except Exception as e:  # noqa: BLE001 - a failed model call must not kill the editor
-                self._say(f"**error:** {type(e).__name__}: {e}")
-            finally:
-                self._busy.release()
-
-        self._worker.submit(run)
+    def wait_ready(self, timeout: float | None = None) -> bool:
+        """Block until the model's warm-up call (if any) has ended."""
+        return self._jobs.wait_warm(timeout)
 
     def adapt(self) -> None:
         """Re-fit the whole set to the edits from the base set (Eq. 7) and adopt the result."""
-        self._say("Adapting the rest of the shape...")
+        self.wait_ready()
         with self.state.lock:
             base, edited = self.state.base, self.state.snapshot()
         result = self.actions.adapt(base, edited, gamma=float(self._edit_gamma.value))
         self.state.replace(result)
         self.redraw()
         m = result.meta
-        self._say(
+        self._jobs.finish(
             f"Adapted: coverage {m.get('coverage', float('nan')):.4g} (was {m.get('coverage_start', float('nan')):.4g}), "
             f"{m.get('existing', '?')} handles. Undo restores your edit."
         )
 
     def sample(self) -> None:
         """Replace the set by a new sample of the model (the next seed)."""
-        self._say("Sampling...")
+        self.wait_ready()
         self._seed += 1
         self.state.replace(self.actions.sample(seed=self._seed))
         self.redraw()
-        self._say(f"Sampled a new shape (seed {self._seed}).")
+        self._jobs.finish(f"Sampled a new shape (seed {self._seed}).")
 
     def complete(self) -> None:
         """Replace the set by the model's completion of the selected handle alone (Eq. 6)."""
+        self.wait_ready()
         with self.state.lock:
             i = self.state.selected
             if i is None:
@@ -313,14 +361,13 @@ class Editor:
             keep = np.zeros(len(partial), dtype=bool)
             keep[i] = True
             partial.params, partial.existence = partial.params[keep], partial.existence[keep]
-        self._say("Completing from the selected handle...")
         result = self.actions.complete(partial, gamma=float(self._complete_gamma.value))
         self.state.replace(result)
         self.redraw()
-        self._say(f"Completed from handle {i}: {result.meta.get('existing', '?')} handles.")
+        self._jobs.finish(f"Completed from handle {i}: {result.meta.get('existing', '?')} handles.")
 
     def close(self) -> None:
-        self._worker.shutdown(wait=False, cancel_futures=True)
+        self._jobs.close()
         self.server.stop()
 
 
@@ -335,14 +382,30 @@ def start_editor(
     host: str = "127.0.0.1",
     port: int = 8080,
     plain_lighting: bool = False,
+    verbose: bool = False,
 ) -> Editor:
-    """Load the handle file (and checkpoint), start the server and return the running editor."""
+    """Load the handle file (and checkpoint), start the server and return the running editor.
+
+    ``verbose``: say on stderr how many handles are being drawn (with a progress bar on a
+    terminal), since a file of thousands of handles takes a while.
+    """
     import viser
 
     from shapehandles.handle_file import load_handles
+
+    def say(text: str) -> None:
+        if verbose:
+            print(text, file=sys.stderr, flush=True)
 
     state = EditorState(load_handles(handles_path), output)
     actions = ModelActions.load(checkpoint, state.handles.type) if checkpoint is not None else None
     with contextlib.redirect_stdout(io.StringIO()):  # viser's banner; the CLI prints the address itself
         server = viser.ViserServer(host=host, port=port, label="shapehandles editor", verbose=False)
-    return Editor(state, server, actions, title=Path(handles_path).name, plain_lighting=plain_lighting)
+    # Only now, past every check of the input, so that bad input still gets one line on stderr.
+    say(f"loading {len(state.existing())} {state.handles.type} handles from {handles_path}")
+    try:
+        return Editor(state, server, actions, title=Path(handles_path).name, plain_lighting=plain_lighting,
+                      progress=None if verbose else False)
+    except BaseException:
+        server.stop()
+        raise

@@ -111,6 +111,7 @@ class _Snapshot:
     existence: np.ndarray
     base: HandleSet
     selected: int | None
+    colors: np.ndarray
 
 
 class EditorState:
@@ -119,7 +120,9 @@ class EditorState:
     ``base`` is the set ``A`` that the current edits ``A'`` started from (the loaded file, or
     the last adopted model result); "adapt rest of shape" optimises from it. Consecutive edits
     with the same key (one slider, one gizmo) within ``coalesce_s`` seconds form one undo step;
-    :meth:`end_gesture` closes a step early (a gizmo release). Methods are thread-safe.
+    :meth:`end_gesture` closes a step early (a gizmo release). ``colors`` holds each slot's
+    palette index (:func:`shapehandles.viz.colors.handle_colors`): it follows a handle when a
+    model result replaces the set (:func:`carry_colors`). Methods are thread-safe.
     """
 
     def __init__(
@@ -137,6 +140,7 @@ class EditorState:
         self.base = _copy(handles)
         self.output = Path(output)
         self.selected: int | None = None
+        self.colors = np.arange(len(handles))
         self._undo: list[_Snapshot] = []
         self._last_key: Hashable | None = None
         self._last_time = -np.inf
@@ -222,6 +226,7 @@ class EditorState:
             self._record(("replace",), coalesce=False)
             new = _copy(handles)
             new.frame, new.meta = self.handles.frame, dict(self.handles.meta)
+            self.colors = carry_colors(self.handles, self.colors, new)
             self.handles, self.base = new, _copy(new)
             self.selected = None  # a decoded set's slots do not correspond to the old handles
 
@@ -237,13 +242,19 @@ class EditorState:
         if coalesce and key == self._last_key and now - self._last_time <= self._coalesce_s:
             self._last_time = now
             return
-        self._undo.append(_Snapshot(self.handles.params.copy(), self.handles.existence.copy(), self.base, self.selected))
+        h = self.handles
+        self._undo.append(_Snapshot(h.params.copy(), h.existence.copy(), self.base, self.selected, self.colors.copy()))
         del self._undo[: -self._max_undo]
         self._last_key, self._last_time = (key if coalesce else None), now
 
     @property
     def can_undo(self) -> bool:
         return bool(self._undo)
+
+    @property
+    def undo_steps(self) -> int:
+        """How many steps :meth:`undo` can take back."""
+        return len(self._undo)
 
     def undo(self) -> bool:
         """Restore the state before the last edit step; ``False`` when there is nothing to undo."""
@@ -252,7 +263,7 @@ class EditorState:
                 return False
             s = self._undo.pop()
             self.handles.params, self.handles.existence = s.params, s.existence
-            self.base, self.selected = s.base, s.selected
+            self.base, self.selected, self.colors = s.base, s.selected, s.colors
             self._last_key = None
             return True
 
@@ -274,6 +285,33 @@ class EditorState:
             return save_handles(hs, dest)
         except OSError as e:
             raise ShapeHandlesError(f"cannot save {dest}: {e.strerror or e}") from None
+
+
+MATCH_LIMIT = 1_000_000  # old x new handle pairs beyond which colours simply stay with the slots
+
+
+def carry_colors(old: HandleSet, old_colors: np.ndarray, new: HandleSet) -> np.ndarray:
+    """Palette indices for ``new``'s slots such that each handle keeps its colour across a replace.
+
+    A decoded set's slots need not line up with the old set's, so the existing new handles are
+    matched one-to-one to the existing old ones by the distance of their bounding boxes
+    (minimum total distance); a matched handle takes its partner's colour, and the others take
+    the smallest palette indices left over, in slot order.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    from shapehandles.eval.occupancy import BOUNDS
+
+    colors = np.full(len(new), -1)
+    old_ex, new_ex = np.flatnonzero(old.existence > EXISTS), np.flatnonzero(new.existence > EXISTS)
+    if len(old_ex) and len(new_ex) and len(old_ex) * len(new_ex) <= MATCH_LIMIT:
+        a = BOUNDS[old.type](old.params[old_ex]).reshape(len(old_ex), 6)
+        b = BOUNDS[new.type](new.params[new_ex]).reshape(len(new_ex), 6)
+        rows, cols = linear_sum_assignment(np.abs(a[:, None, :] - b[None, :, :]).sum(-1))
+        colors[new_ex[cols]] = old_colors[old_ex[rows]]
+    free = np.setdiff1d(np.arange(len(new) + len(old_colors)), colors)
+    colors[colors < 0] = free[: int((colors < 0).sum())]
+    return colors
 
 
 def _copy(hs: HandleSet) -> HandleSet:

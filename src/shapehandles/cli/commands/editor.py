@@ -31,7 +31,9 @@ def main(
     from shapehandles.editor.app import start_editor
 
     out = output if output is not None else handles.with_name(handles.name.removesuffix(".json") + ".edited.json")
-    editor = start_editor(handles, out, checkpoint=checkpoint, host=host, port=port, plain_lighting=plain_lighting)
+    editor = start_editor(
+        handles, out, checkpoint=checkpoint, host=host, port=port, plain_lighting=plain_lighting, verbose=True
+    )
     shown = "localhost" if host in ("0.0.0.0", "::") else host
     print(f"editor running at http://{shown}:{editor.server.get_port()}  (Save writes {out}; Ctrl-C stops)", flush=True)
     try:
