@@ -40,6 +40,7 @@ def union_occupancy(handles: HandleSet, points: np.ndarray, progress: bool | Non
     """
     import torch
 
+    from shapehandles.apps.latent import torch_threads
     from shapehandles.eval.occupancy import BOUNDS, INSIDE, PointIndex
 
     ex = handles.existing()
@@ -49,7 +50,8 @@ def union_occupancy(handles: HandleSet, points: np.ndarray, progress: bool | Non
     inside = INSIDE.get(ex.type, ex.handle_type.inside)
     params = torch.as_tensor(ex.params, dtype=torch.float64)
     everything = np.arange(len(index))
-    with torch.no_grad(), _bar(len(ex), "union volume", progress) as bar:
+    # One torch thread: on a busy CPU, more threads on these mid-sized tensors are several times slower.
+    with torch.no_grad(), torch_threads(1), _bar(len(ex), "union volume", progress) as bar:
         for start in range(0, len(ex), CHUNK):
             ks = range(start, min(start + CHUNK, len(ex)))
             cands = [everything if box is None else index.in_box(box[k, 0], box[k, 1]) for k in ks]
