@@ -35,8 +35,8 @@ def main(
         handles, out, checkpoint=checkpoint, host=host, port=port, plain_lighting=plain_lighting, verbose=True
     )
     shown = "localhost" if host in ("0.0.0.0", "::") else host
-    print(f"editor running at http://{shown}:{editor.server.get_port()}  (Save writes {out}; Ctrl-C stops)", flush=True)
-    try:
+    try:  # the address line inside: a Ctrl-C right after it still stops cleanly
+        print(f"editor running at http://{shown}:{editor.server.get_port()}  (Save writes {out}; Ctrl-C stops)", flush=True)
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
