@@ -5,7 +5,9 @@ chairs (the seeded 90/10 split of ``exp_ablation.py``), same seed, same batches,
 
 * ``old``: the plain PointNet (``Linear -> BatchNorm -> ReLU`` stored for every point, then max), fp32;
 * ``fused``: the fused last block (:mod:`shapehandles.models.fused_pool`), fp32;
-* ``fused+bf16``: the fused block with the networks under bf16 autocast (``--precision bf16``).
+* ``fused+bf16``: the fused block with the networks under bf16 autocast (``--precision bf16``);
+* ``old, 2 threads``: the control. The same math as ``old``, with only the rounding changed (two
+  threads sum in another order): how far rounding alone moves a run at this schedule.
 
 Prints and writes seconds per iteration of each stage and the ratio to ``old``, the relative
 difference of the logged loss to ``old`` (mean over the last quarter of each stage, and the
@@ -35,11 +37,13 @@ from shapehandles.train import Trainer, preset
 from shapehandles.train.data import open_dataset
 
 RESULTS = Path(__file__).parent / "results" / "precision.md"
-VARIANTS = {"old": (False, "fp32"), "fused": (True, "fp32"), "fused+bf16": (True, "bf16")}
+VARIANTS = {"old": (False, "fp32", 1), "old, 2 threads": (False, "fp32", 2), "fused": (True, "fp32", 1),
+            "fused+bf16": (True, "bf16", 1)}
 
 
 def train(name: str, data: Path, out: Path, iterations: int) -> tuple[list[float], list[dict]]:
-    fused, precision = VARIANTS[name]
+    fused, precision, threads = VARIANTS[name]
+    torch.set_num_threads(threads)
     cfg = preset("cuboid-parse", data=data, out=out, iterations=iterations, precision=precision,
                  checkpoint_every=10**9, log_every=5, device="cpu")
     t = Trainer(cfg, open_dataset(cfg.data, cfg.split, cfg.handle_type), progress=False)
@@ -50,8 +54,13 @@ def train(name: str, data: Path, out: Path, iterations: int) -> tuple[list[float
         t.run_stage(si)
         seconds.append((time.perf_counter() - t0) / iterations)
     t.finish()
+    torch.set_num_threads(1)
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     return seconds, rows
+
+
+def slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name)
 
 
 def curve_difference(rows: list[dict], base: list[dict]) -> tuple[float, float]:
@@ -83,12 +92,12 @@ def main() -> None:
         clouds.append((f.stem, pts, hs.frame, "chair"))
     results = {}
     for name in VARIANTS:
-        run = args.work / "runs" / name.replace("+", "_")
+        run = args.work / "runs" / slug(name)
         seconds, rows = train(name, data, run, args.iterations)
         model = load_checkpoint(run, device="cpu")
-        pred = args.work / "pred" / name.replace("+", "_")
+        pred = args.work / "pred" / slug(name)
         parse_to_files(model, clouds, pred)
-        rep = score(pred, gt_dir, args.work / f"{name.replace('+', '_')}_report.json")
+        rep = score(pred, gt_dir, args.work / f"{slug(name)}_report.json")
         iou = float(np.mean([row["iou"] for row in rep["rows"]]))
         results[name] = {"seconds": seconds, "rows": rows, "iou": iou}
         print(f"{name}: {seconds[0]:.3f} / {seconds[1]:.3f} s/it, held-out IoU {iou:.4f}", flush=True)
@@ -97,7 +106,7 @@ def main() -> None:
         "# Fused PointNet pool and bf16 autocast vs the old fp32 path",
         "",
         f"`OMP_NUM_THREADS=1 .venv/bin/python benchmarks/exp_precision.py --iterations {args.iterations} --limit {args.limit}`",
-        f"({machine()}; load average at start {' '.join(load)}; torch threads {torch.get_num_threads()}).",
+        f"({machine()}; load average at start {' '.join(load)}, at end {' '.join(open('/proc/loadavg').read().split()[:3])}).",
         f"`cuboid-parse` at paper sizes on {args.limit} GRASS chairs (90/10 split), {args.iterations} iterations per stage,"
         f" seed 0; IoU of {len(clouds)} held-out chairs against their box unions.",
         "",

@@ -119,11 +119,13 @@ def _train_config(name: str, data: Path, run: Path, iterations: int, cfg: DemoCo
 
 
 def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tuple[Path, Path]:
-    """The VAE trains in a child process while the parser trains here (one core each).
+    """The VAE trains in a child process while the parser trains here (half the cores each).
 
     The child dies with the demo (:mod:`shapehandles.lifeline`), and is stopped when the demo
     stops for any other reason (Ctrl-C, SIGTERM, a failed parser run).
     """
+    from shapehandles import threads
+    from shapehandles.apps.latent import torch_threads
     from shapehandles.lifeline import child_env
     from shapehandles.train import run as train_run
 
@@ -138,9 +140,10 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
         "cuboid-vae", "--data", str(data), "-o", str(vae_cfg.out), "--iterations", str(vae_cfg.iterations),
         "--seed", str(vae_cfg.seed), "--device", vae_cfg.device, "--checkpoint-every", str(vae_cfg.checkpoint_every)]
     child = subprocess.Popen([sys.executable, "-m", "shapehandles.cli.main", *argv],
-                             stdout=log, stderr=subprocess.STDOUT, env=child_env({**os.environ, "OMP_NUM_THREADS": "1"}))
+                             stdout=log, stderr=subprocess.STDOUT, env=child_env(threads.child_env(dict(os.environ), 2)))
     try:
-        train_run(parser_cfg, progress=True, resume=_has_checkpoint(parser_cfg.out))
+        with torch_threads(threads.threads_for(2)):
+            train_run(parser_cfg, progress=True, resume=_has_checkpoint(parser_cfg.out))
         if child.poll() is None:
             _say("    parser done; waiting for the VAE (progress: " + str(vae_cfg.out / "metrics.jsonl") + ")")
         while child.poll() is None:

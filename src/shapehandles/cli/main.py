@@ -79,11 +79,16 @@ def run_command(name: str, argv: list[str]) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    # One intra-op thread unless the user says otherwise: our tensors are small, and OpenMP
-    # threads on a busy 2-core machine make ops up to 100x slower (measured: batch norm on
-    # (32, 256) 63 ms with 2 threads vs 0.5 ms with 1 under load). Parallelism comes from
-    # processes instead (prepare --workers, torchrun).
-    os.environ.setdefault("OMP_NUM_THREADS", os.environ.get("SHAPEHANDLES_THREADS", "1"))
+    # Every core this process may use, unless SHAPEHANDLES_THREADS (or OMP_NUM_THREADS) says
+    # otherwise; commands that start sibling processes split them (shapehandles.threads). Set
+    # before torch is imported, so OpenMP starts with that many threads.
+    from shapehandles.errors import ShapeHandlesError
+    from shapehandles.threads import threads_for
+
+    try:
+        os.environ.setdefault("OMP_NUM_THREADS", str(threads_for()))
+    except ShapeHandlesError as e:
+        fail(str(e), 2)
     argv = list(sys.argv[1:] if argv is None else argv)
     cmds = available_commands()
     if not argv or argv[0] in ("-h", "--help", "help"):

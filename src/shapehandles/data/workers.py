@@ -16,6 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
 from shapehandles.lifeline import die_with_parent
+from shapehandles.threads import threads_for
 
 T = TypeVar("T")
 
@@ -39,11 +40,11 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     os._exit(128 + signum)
 
 
-def _init_worker(parent: int) -> None:
+def _init_worker(parent: int, threads: int) -> None:
     global _parent
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)  # the workers share the cores (shapehandles.threads)
     _parent = parent
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
@@ -67,7 +68,8 @@ def run_guarded(fn: Callable[..., T], *args: Any) -> T:
 def start_pool(workers: int) -> ProcessPoolExecutor:
     """A pool of ``workers`` processes (forked where the platform can) bound to this process."""
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(os.getpid(), threads_for(workers)))
 
 
 def stop_pool(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
