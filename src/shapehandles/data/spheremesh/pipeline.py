@@ -41,7 +41,8 @@ class SphereMeshResult:
     mean_distance: float
     num_spheres: int
     met_bound: bool
-    curve: dict[int, float] = field(default_factory=dict)  # Hausdorff of every count evaluated
+    # Hausdorff of every count tried: exact for the chosen one, a lower bound (>= the bound) for those missed
+    curve: dict[int, float] = field(default_factory=dict)
     seconds: float = 0.0
     decimated_faces: int = 0  # faces the SQEM decimation started from (fewer than the input's when clustered)
 
@@ -75,8 +76,9 @@ def check_arrays(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
 
 def _prepare(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drop unreferenced vertices; flip an inward-oriented mesh so that normals point outward."""
-    used, inv = np.unique(faces, return_inverse=True)
-    v, f = vertices[used], inv.reshape(faces.shape).astype(np.int64)
+    mask = np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0
+    new_id = np.cumsum(mask) - 1  # rank among the used vertices, as np.unique would number them
+    v, f = vertices[mask], new_id[faces].astype(np.int64)
     t = v[f]
     volume = np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2])) / 6.0
     if volume < 0:
@@ -89,7 +91,8 @@ def _mesh_edges(faces: np.ndarray) -> np.ndarray:
     e = np.sort(e, axis=1)
     e = e[e[:, 0] != e[:, 1]]
     n = int(faces.max()) + 1
-    key = np.unique(e[:, 0] * n + e[:, 1])
+    key = np.sort(e[:, 0] * n + e[:, 1])
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     return np.stack([key // n, key % n], axis=1)
 
 
@@ -211,17 +214,20 @@ def compute_sphere_mesh(
     curve: dict[int, float] = {}
     chosen = None
     for count in replay.counts():
-        tried = f"; {count - 1} gave {curve[count - 1]:.3f}" if curve else ""
+        tried = f"; {count - 1} gave >= {curve[count - 1]:.3f}" if curve else ""
         report.stage("Hausdorff", f"{count} spheres (bound {hausdorff}{tried})")
         spheres, rows = replay.state(count)
         params = handle_params(spheres, rows)
-        h, mean = metric(params, samples, seed)
+        h, mean = metric.below(params, samples, seed, hausdorff)
         curve[count] = h
         chosen = (count, spheres, rows, params, h, mean)
         if h < hausdorff:
             break
     assert chosen is not None
     count, spheres, rows, params, h, mean = chosen
+    if mean is None:  # every count missed: the last one's distances exactly
+        h, mean = metric(params, samples, seed)
+        curve[count] = h
     met = h < hausdorff
     meta = {
         "method": "sqem-sphere-mesh",

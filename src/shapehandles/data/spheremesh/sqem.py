@@ -48,25 +48,44 @@ def vertex_quadrics(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
     Returns ``A (V, 4, 4)``, ``b (V, 4)``, ``c (V,)``.
     """
     n, area = face_planes(vertices, faces)
-    w = area / 3.0
-    n4 = np.concatenate([n, np.ones((len(n), 1))], axis=1)
     d = np.einsum("ij,ij->i", n, vertices[faces[:, 0]])
-    fa = w[:, None, None] * n4[:, :, None] * n4[:, None, :]
-    fb = (w * d)[:, None] * n4
-    fc = w * d * d
-    nv = len(vertices)
+    A, b, c = _scatter_quadrics(np.ascontiguousarray(faces, dtype=np.int64), area / 3.0, n, d, len(vertices))
+    return A.reshape(-1, 4, 4), b, c
+
+
+@njit(cache=True)
+def _scatter_quadrics(faces: np.ndarray, w: np.ndarray, n: np.ndarray, d: np.ndarray, nv: int):
+    """Sum the weighted face quadrics into their corners, one corner slot at a time.
+
+    Each slot is summed in face order into a zeroed buffer and then added, the same order of
+    additions as one ``np.bincount`` per slot, so the quadrics do not depend on this loop.
+    """
     A = np.zeros((nv, 16))
     b = np.zeros((nv, 4))
     c = np.zeros(nv)
-    flat = fa.reshape(-1, 16)
+    tA = np.empty((nv, 16))
+    tb = np.empty((nv, 4))
+    tc = np.empty(nv)
+    n4 = np.empty(4)
+    n4[3] = 1.0
     for k in range(3):
-        idx = faces[:, k]
-        for j in range(16):
-            A[:, j] += np.bincount(idx, flat[:, j], minlength=nv)
-        for j in range(4):
-            b[:, j] += np.bincount(idx, fb[:, j], minlength=nv)
-        c += np.bincount(idx, fc, minlength=nv)
-    return A.reshape(nv, 4, 4), b, c
+        tA[:] = 0.0
+        tb[:] = 0.0
+        tc[:] = 0.0
+        for f in range(faces.shape[0]):
+            v = faces[f, k]
+            n4[0], n4[1], n4[2] = n[f, 0], n[f, 1], n[f, 2]
+            wd = w[f] * d[f]
+            for i in range(4):
+                wi = w[f] * n4[i]
+                for j in range(4):
+                    tA[v, 4 * i + j] += wi * n4[j]
+                tb[v, i] += wd * n4[i]
+            tc[v] += wd * d[f]
+        A += tA
+        b += tb
+        c += tc
+    return A, b, c
 
 
 @njit(cache=True)

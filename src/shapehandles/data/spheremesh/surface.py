@@ -262,6 +262,22 @@ def _sample_with_faces(v: np.ndarray, f: np.ndarray, n: int, rng: np.random.Gene
     return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0]), idx
 
 
+@njit(cache=True)
+def _nearest(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Exact distance from each of a few ``points`` to its nearest ``target`` (brute force)."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        best = np.inf
+        for j in range(targets.shape[0]):
+            d = (points[i, 0] - targets[j, 0]) ** 2 + (points[i, 1] - targets[j, 1]) ** 2 + (points[i, 2] - targets[j, 2]) ** 2
+            best = min(best, d)
+        out[i] = np.sqrt(best)
+    return out
+
+
+WITNESSES = 64  # mesh samples farthest from a rejected sphere-mesh, tried first on the next one
+
+
 class SurfaceDistance:
     """Two-sided distances between fixed mesh samples and a sphere-mesh's surface samples."""
 
@@ -270,6 +286,7 @@ class SurfaceDistance:
 
         self.points = np.asarray(mesh_points, dtype=np.float64)
         self.tree = cKDTree(self.points)
+        self.witnesses = np.zeros(0, np.int64)
 
     def __call__(self, params: np.ndarray, n: int, seed: int = 0) -> tuple[float, float]:
         """``(hausdorff, mean)``: the max and the average of the two one-sided mean distances."""
@@ -282,4 +299,29 @@ class SurfaceDistance:
         d_mesh = cKDTree(sm).query(self.points)[0]
         return float(max(d_sm.max(), d_mesh.max())), float(0.5 * (d_sm.mean() + d_mesh.mean()))
 
+    def below(self, params: np.ndarray, n: int, seed: int, bound: float) -> tuple[float, float | None]:
+        """``__call__``'s ``(hausdorff, mean)``, or ``(lower bound >= bound, None)`` once a miss is certain.
 
+        A sphere-mesh of the adaptive search usually misses the bound near the same spot as the
+        previous one, so the cheap certificates go first: the previous miss's farthest mesh samples
+        (brute force against the new samples), then the sphere-mesh samples against the mesh's
+        tree with ``bound`` as cut-off. Only a sphere-mesh that passes both pays for a k-d tree of
+        its own samples; what it returns is then exactly ``__call__``'s (same samples, same queries).
+        """
+        from scipy.spatial import cKDTree
+
+        sm = sample_sphere_mesh(params, n, seed)
+        if len(sm) == 0:
+            return float("inf"), float("inf")
+        if len(self.witnesses):
+            d = _nearest(self.points[self.witnesses], sm)
+            if d.max() >= bound:
+                return float(d.max()), None
+        d_sm = self.tree.query(sm, distance_upper_bound=bound)[0]  # inf beyond the cut-off
+        if d_sm.max() >= bound:
+            return float(max(bound, d_sm[np.isfinite(d_sm)].max(initial=0.0))), None
+        d_mesh = cKDTree(sm).query(self.points)[0]
+        h = float(max(d_sm.max(), d_mesh.max()))
+        if h >= bound:
+            self.witnesses = np.argsort(d_mesh, kind="stable")[-WITNESSES:]
+        return h, float(0.5 * (d_sm.mean() + d_mesh.mean()))
