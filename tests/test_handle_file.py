@@ -71,3 +71,28 @@ def test_cli_export_and_info(tmp_path):
     assert 0.09 < info["union_volume"] < 0.108 + 0.01
     bad = run_cli("export", src, "-o", tmp_path / "h.xyz")
     assert_clean_failure(bad, "h.xyz")
+
+
+def test_numpy_rotations_and_meshes_equal_the_torch_kernels():
+    """The meshes (export, render) rotate in numpy: the kernels' Gram-Schmidt, fallbacks included."""
+    import torch
+
+    from shapehandles.handles import CUBOID, SUPERQUADRIC, rotation_matrices
+    from shapehandles.kernels import cuboid, superquadric
+    from shapehandles.kernels.rotation import rotation_6d_to_matrix
+
+    rng = np.random.default_rng(0)
+    p = np.concatenate([rng.normal(size=(40, 3)), rng.uniform(0.1, 1, (40, 3)), rng.normal(size=(40, 6))], 1)
+    p[0, 6:9] = 0  # zero r1: the x axis
+    p[1, 9:12] = 3 * p[1, 6:9]  # r2 parallel to r1
+    p[2, 6:12] = 0
+    p[3, 6:9], p[3, 9:12] = [0.95, 0.1, 0], [1.9, 0.2, 0]  # parallel, b1 close to x: the y-axis fallback
+    t = torch.as_tensor(p)
+    expected = rotation_6d_to_matrix(t[:, 6:9], t[:, 9:12]).numpy()
+    assert np.allclose(rotation_matrices(p), expected, rtol=0, atol=1e-14)
+    for row in p:
+        assert np.allclose(CUBOID.mesh(row)[0], cuboid.corners(torch.as_tensor(row)).numpy(), rtol=0, atol=1e-14)
+        sq = np.concatenate([row, [0.5, 1.5]])
+        v, _ = SUPERQUADRIC.mesh(sq)  # on the kernel's surface F = 1, so rotated as the kernel rotates
+        f = superquadric.inside_outside(torch.as_tensor(v), torch.as_tensor(sq)).numpy()
+        assert np.allclose(f, 1.0, rtol=0, atol=1e-9)

@@ -19,35 +19,13 @@ import numpy as np
 import torch
 
 from shapehandles import losses
+from shapehandles.app_configs import OptimiserConfig  # noqa: F401 - re-exported; defined torch-free
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import EXISTS, HandleSet
 from shapehandles.handles import get_handle_type
 from shapehandles.kernels.similarity import embed, pairwise_sq_dist, probe_grid
 
 GENERATIVE_KINDS = ("vae", "autoencoder")
-
-
-@dataclass
-class OptimiserConfig:
-    """Gradient descent on the latent code (Adam). 200 steps take well under a second on a CPU."""
-
-    steps: int = 200
-    """Adam iterations on z."""
-    lr: float = 0.05
-    """Adam's learning rate on z (codes are O(1) per coordinate for the VAE)."""
-    threads: int = 1
-    """torch threads during the loop (0: leave torch's setting). The problems are tiny (a few
-    codes of a few hundred numbers), so on a busy CPU the thread pool's hand-offs cost more
-    than the arithmetic; see benchmarks/bm_apps.py."""
-
-    def validate(self) -> "OptimiserConfig":
-        if self.steps < 0:
-            raise ShapeHandlesError(f"--steps must be non-negative, got {self.steps}")
-        if not (self.lr > 0 and np.isfinite(self.lr)):
-            raise ShapeHandlesError(f"--lr must be a positive number, got {self.lr}")
-        if self.threads < 0:
-            raise ShapeHandlesError(f"threads must be non-negative, got {self.threads}")
-        return self
 
 
 def require_generative(model: Any, what: str) -> None:

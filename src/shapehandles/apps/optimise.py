@@ -11,13 +11,12 @@ to the generated ones), so it reaches 0 when every given handle is generated exa
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import torch
 
+from shapehandles.app_configs import DEFAULT_COMPLETE_GAMMA, DEFAULT_EDIT_GAMMA, CompleteConfig, EditConfig
 from shapehandles.apps.latent import (
-    OptimiserConfig,
     check_handles,
     Coverage,
     encode,
@@ -31,51 +30,9 @@ from shapehandles.apps.latent import (
     target_tensor,
     to_handlesets,
 )
-from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import HandleSet
 
-DEFAULT_COMPLETE_GAMMA = 0.01
-DEFAULT_EDIT_GAMMA = 0.1
 _NORM_EPS = 1e-12  # ||z - z_A|| is not differentiable at 0, where editing starts
-
-
-@dataclass
-class CompleteConfig:
-    """Handle completion (eq. 6). ``gamma`` and the start spread are ours; the paper gives none."""
-
-    gamma: float = DEFAULT_COMPLETE_GAMMA
-    """Weight of sum_i e_i(z): larger -> fewer handles (0: only coverage matters)."""
-    proposals: int = 4
-    """K: proposal 1 starts at the partial set's own code, the others at z ~ N(0, spread^2 I)."""
-    spread: float = 1.0
-    """Std of the random starts (for an auto-encoder: of the noise added to the partial set's code)."""
-    seed: int = 0
-    optimiser: OptimiserConfig = field(default_factory=OptimiserConfig)
-
-    def validate(self) -> "CompleteConfig":
-        if not self.gamma >= 0:
-            raise ShapeHandlesError(f"--gamma must be non-negative, got {self.gamma}")
-        if self.proposals < 1:
-            raise ShapeHandlesError(f"--proposals must be at least 1, got {self.proposals}")
-        if not self.spread >= 0:
-            raise ShapeHandlesError(f"--spread must be non-negative, got {self.spread}")
-        self.optimiser.validate()
-        return self
-
-
-@dataclass
-class EditConfig:
-    """Shape editing (eq. 7); starts at ``z_A``. ``gamma`` is ours; the paper gives none."""
-
-    gamma: float = DEFAULT_EDIT_GAMMA
-    """Weight of ||z - z_A||: larger -> closer to the original, smaller -> closer to the edit."""
-    optimiser: OptimiserConfig = field(default_factory=OptimiserConfig)
-
-    def validate(self) -> "EditConfig":
-        if not self.gamma >= 0:
-            raise ShapeHandlesError(f"--gamma must be non-negative, got {self.gamma}")
-        self.optimiser.validate()
-        return self
 
 
 def _starts(model: Any, z_a: torch.Tensor, config: CompleteConfig) -> torch.Tensor:

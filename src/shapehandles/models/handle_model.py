@@ -10,17 +10,13 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
 from shapehandles.handles import get_handle_type
+from shapehandles.model_kinds import KINDS, Kind
 from shapehandles.models.decoder import SetDecoder
 from shapehandles.models.pointnet import PointNetEncoder
-
-Kind = Literal["parser", "autoencoder", "vae"]
-KINDS: tuple[str, ...] = ("parser", "autoencoder", "vae")
 
 
 class HandleModel(nn.Module):

@@ -18,9 +18,9 @@ import tyro
 
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handles import get_handle_type, handle_type_names
-from shapehandles.models.handle_model import KINDS
-from shapehandles.train.precision import Precision
+from shapehandles.model_kinds import KINDS, Kind
 
+Precision = Literal["auto", "bf16", "fp32"]  # see shapehandles.train.precision
 Schedule = Literal["alternating", "joint"]
 Similarity = Literal["field", "l2"]
 
@@ -30,7 +30,7 @@ class TrainConfig:
     """One training run. ``preset`` names where the defaults came from."""
 
     preset: tyro.conf.Suppress[str] = "custom"
-    kind: Literal["parser", "autoencoder", "vae"] = "parser"
+    kind: Kind = "parser"
     """parser: points -> handles; autoencoder / vae: handles -> handles."""
     handle_type: str = "cuboid"
     num_handles: int = 30

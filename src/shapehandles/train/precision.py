@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
-from typing import Literal
 
 import torch
 
-Precision = Literal["auto", "bf16", "fp32"]
+from shapehandles.train.config import Precision  # defined torch-free there, for train --help
 
 
 def cpu_has_fast_bf16() -> bool:

@@ -7,8 +7,7 @@ from typing import Annotated
 
 import tyro
 
-from shapehandles.apps.latent import OptimiserConfig
-from shapehandles.apps.optimise import CompleteConfig
+from shapehandles.app_configs import CompleteConfig, OptimiserConfig
 
 _C, _O = CompleteConfig(), OptimiserConfig()
 

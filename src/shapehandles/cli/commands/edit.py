@@ -7,8 +7,7 @@ from typing import Annotated
 
 import tyro
 
-from shapehandles.apps.latent import OptimiserConfig
-from shapehandles.apps.optimise import EditConfig
+from shapehandles.app_configs import EditConfig, OptimiserConfig
 
 _E, _O = EditConfig(), OptimiserConfig()
 
