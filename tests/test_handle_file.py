@@ -74,10 +74,10 @@ def test_cli_export_and_info(tmp_path):
 
 
 def test_numpy_rotations_and_meshes_equal_the_torch_kernels():
-    """The meshes (export, render) rotate in numpy: the kernels' Gram-Schmidt, fallbacks included."""
+    """The meshes (export, render) rotate with the kernel run on numpy: same as on tensors, fallbacks included."""
     import torch
 
-    from shapehandles.handles import CUBOID, SUPERQUADRIC, rotation_matrices
+    from shapehandles.handles import CUBOID, SUPERQUADRIC
     from shapehandles.kernels import cuboid, superquadric
     from shapehandles.kernels.rotation import rotation_6d_to_matrix
 
@@ -89,7 +89,7 @@ def test_numpy_rotations_and_meshes_equal_the_torch_kernels():
     p[3, 6:9], p[3, 9:12] = [0.95, 0.1, 0], [1.9, 0.2, 0]  # parallel, b1 close to x: the y-axis fallback
     t = torch.as_tensor(p)
     expected = rotation_6d_to_matrix(t[:, 6:9], t[:, 9:12]).numpy()
-    assert np.allclose(rotation_matrices(p), expected, rtol=0, atol=1e-14)
+    assert np.allclose(rotation_6d_to_matrix(p[:, 6:9], p[:, 9:12]), expected, rtol=0, atol=1e-14)
     for row in p:
         assert np.allclose(CUBOID.mesh(row)[0], cuboid.corners(torch.as_tensor(row)).numpy(), rtol=0, atol=1e-14)
         sq = np.concatenate([row, [0.5, 1.5]])

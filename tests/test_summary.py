@@ -3,13 +3,15 @@ and as the handles' meshes, with few calls of the inside test on big sets, and a
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from shapehandles import summary
-from shapehandles.eval import occupancy
 from shapehandles.eval.occupancy import handles_occupancy_naive
 from shapehandles.handle_file import HandleSet
+from shapehandles.handles import SPHERE_TRIANGLE
 from shapehandles.summary import summarize, union_occupancy
 
 
@@ -58,8 +60,8 @@ def test_union_volume_of_two_disjoint_boxes():
 def test_thousands_of_handles_take_a_few_calls_of_the_inside_test(monkeypatch):
     """Testing 2,000 handles one call each took 65 s for 10,000 (issue #18); here a call covers many."""
     calls = []
-    real = occupancy.INSIDE["sphere_triangle"]
-    monkeypatch.setitem(occupancy.INSIDE, "sphere_triangle", lambda p, q: calls.append(len(p)) or real(p, q))
+    counted = dataclasses.replace(SPHERE_TRIANGLE, inside=lambda p, q: calls.append(len(p)) or SPHERE_TRIANGLE.inside(p, q))
+    monkeypatch.setattr(HandleSet, "handle_type", property(lambda self: counted))
     hs = _random_set("sphere_triangle", 2000)
     hs.params[:, 0:3] *= 0.2
     summarize(hs, samples=20_000)

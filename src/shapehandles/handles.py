@@ -1,23 +1,27 @@
 """Handle types behind one interface, and their registry.
 
-A handle type plugs in by giving its parameter names, the map from raw network outputs (tanh
-range) to valid parameters, its similarity distance field, its signed distance and inside test,
-a triangle mesh (for export, rendering and surface sampling) and a validator for parameters
-read from files. Register a new one with :func:`register`.
+A handle type plugs in by giving its parameter count and names, the map from raw network
+outputs (tanh range) to valid parameters, its similarity distance field, its signed distance
+and inside test, a triangle mesh (for export, rendering and surface sampling) and a
+validator for parameters read from files. Register a new one with :func:`register`.
 
-Only the tensor functions need torch, and they are imported on first use (``kernels``): reading,
-validating, describing and meshing handle files stays numpy, so ``info`` and ``export`` start in
-a fraction of a second instead of paying torch's import.
+Nothing here imports torch: the kernels import it only when given tensors, and the parts that
+reading, validating, describing and meshing handle files need (``info``, ``export``) run on
+numpy arrays (:mod:`shapehandles.kernels.xp`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache, lru_cache
-from typing import TYPE_CHECKING, NamedTuple
+from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from shapehandles.kernels import cuboid as _cuboid
+from shapehandles.kernels import sphere_triangle as _st
+from shapehandles.kernels import superquadric as _sq
 
 if TYPE_CHECKING:
     import torch
@@ -25,54 +29,25 @@ if TYPE_CHECKING:
 TensorFn = Callable[["torch.Tensor", "torch.Tensor"], "torch.Tensor"]
 
 
-class Kernels(NamedTuple):
-    """A handle type's tensor functions (see :mod:`shapehandles.kernels`)."""
-
-    from_raw: Callable[["torch.Tensor"], "torch.Tensor"]
-    to_raw: Callable[["torch.Tensor"], "torch.Tensor"]
-    distance: TensorFn  # the similarity's distance field (paper Sec. 3.1)
-    signed_distance: TensorFn  # to the handle's full volume, negative inside
-    inside: TensorFn
-
-
 @dataclass(frozen=True)
 class HandleType:
     """Everything the rest of the library needs to know about one kind of handle.
 
     Tensor functions take ``points (..., P, 3)`` and ``params (..., D)`` (see
-    :mod:`shapehandles.kernels`); ``kernels`` loads them (and torch) on first use. ``mesh``
-    and ``validate`` work on numpy parameters and never import torch.
+    :mod:`shapehandles.kernels`); ``inside`` also takes numpy arrays. ``mesh`` and
+    ``validate`` work on numpy parameters.
     """
 
     name: str
-    param_names: tuple[str, ...]  # one per parameter: their count is the type's D
-    kernels: Callable[[], Kernels]  # imports the tensor functions; called once, on first use
+    num_params: int
+    param_names: tuple[str, ...]
+    from_raw: Callable[["torch.Tensor"], "torch.Tensor"]
+    to_raw: Callable[["torch.Tensor"], "torch.Tensor"]
+    distance: TensorFn  # the similarity's distance field (paper Sec. 3.1)
+    signed_distance: TensorFn  # to the handle's full volume, negative inside
+    inside: TensorFn
     mesh: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]  # (D,) -> vertices (V, 3), faces (F, 3)
     validate: Callable[[np.ndarray], str | None]  # (K, D) -> problem description or None
-
-    @property
-    def num_params(self) -> int:
-        return len(self.param_names)
-
-    @property
-    def from_raw(self) -> Callable[["torch.Tensor"], "torch.Tensor"]:
-        return self.kernels().from_raw
-
-    @property
-    def to_raw(self) -> Callable[["torch.Tensor"], "torch.Tensor"]:
-        return self.kernels().to_raw
-
-    @property
-    def distance(self) -> TensorFn:
-        return self.kernels().distance
-
-    @property
-    def signed_distance(self) -> TensorFn:
-        return self.kernels().signed_distance
-
-    @property
-    def inside(self) -> TensorFn:
-        return self.kernels().inside
 
     def sample_surface(self, params: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
         """``n`` area-weighted points on the surface of one handle ``(D,)``, seeded."""
@@ -117,30 +92,6 @@ def sample_triangles(v: np.ndarray, f: np.ndarray, n: int, rng: np.random.Genera
     return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + w[:, None] * (t[:, 2] - t[:, 0])
 
 
-def rotation_matrices(params: np.ndarray) -> np.ndarray:
-    """``(..., >=12) -> (..., 3, 3)``: the box axes (columns) of cuboid-layout parameters, in numpy.
-
-    The same Gram-Schmidt and degenerate fallbacks as
-    :func:`shapehandles.kernels.rotation.rotation_6d_to_matrix` (tested equal), for the meshes.
-    """
-    r1, r2 = params[..., 6:9], params[..., 9:12]
-
-    def norm(v: np.ndarray) -> np.ndarray:  # safe_norm: 0 below sqrt(1e-12)
-        sq = (v * v).sum(-1, keepdims=True)
-        return np.where(sq > 1e-12, np.sqrt(np.where(sq > 1e-12, sq, 1.0)), 0.0)
-
-    ex, ey = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    n1 = norm(r1)
-    b1 = np.where(n1 > 1e-8, r1 / np.where(n1 > 1e-8, n1, 1.0), ex)
-    u = r2 - (b1 * r2).sum(-1, keepdims=True) * b1
-    alt = np.cross(b1, np.where(np.abs(b1[..., :1]) < 0.9, ex, ey))
-    alt = alt / np.maximum(norm(alt), 1e-8)
-    un = norm(u)
-    ok = un > 1e-6 * np.maximum(norm(r2), 1e-8)
-    b2 = np.where(ok, u / np.where(ok, un, 1.0), alt)
-    return np.stack([b1, b2, np.cross(b1, b2)], axis=-1)
-
-
 # --- cuboids ---------------------------------------------------------------------------
 
 _BOX_FACES = np.array(
@@ -150,14 +101,8 @@ _BOX_FACES = np.array(
 )  # outward-facing for the corner order of kernels.cuboid.corners
 
 
-_BOX_SIGNS = np.array([[x, y, z] for z in (-1, 1) for y in (-1, 1) for x in (-1, 1)], dtype=np.float64)
-
-
 def _cuboid_mesh(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The 8 corners in the order of :func:`shapehandles.kernels.cuboid.corners` and 12 triangles."""
-    params = np.asarray(params, dtype=np.float64)
-    v = params[0:3] + (_BOX_SIGNS * params[3:6]) @ rotation_matrices(params).T
-    return v, _BOX_FACES.copy()
+    return _cuboid.corners(np.asarray(params, dtype=np.float64)), _BOX_FACES.copy()
 
 
 def _cuboid_validate(params: np.ndarray) -> str | None:
@@ -173,18 +118,16 @@ def _cuboid_validate(params: np.ndarray) -> str | None:
     return None
 
 
-@cache
-def _cuboid_kernels() -> Kernels:
-    from shapehandles.kernels import cuboid as k
-
-    return Kernels(k.from_raw, k.to_raw, k.signed_distance, k.signed_distance, k.inside)
-
-
 CUBOID = register(
     HandleType(
         name="cuboid",
+        num_params=_cuboid.NUM_PARAMS,
         param_names=("cx", "cy", "cz", "lx", "ly", "lz", "r1x", "r1y", "r1z", "r2x", "r2y", "r2z"),
-        kernels=_cuboid_kernels,
+        from_raw=_cuboid.from_raw,
+        to_raw=_cuboid.to_raw,
+        distance=_cuboid.signed_distance,
+        signed_distance=_cuboid.signed_distance,
+        inside=_cuboid.inside,
         mesh=_cuboid_mesh,
         validate=_cuboid_validate,
     )
@@ -235,18 +178,16 @@ def _sphere_triangle_validate(params: np.ndarray) -> str | None:
     return None
 
 
-@cache
-def _sphere_triangle_kernels() -> Kernels:
-    from shapehandles.kernels import sphere_triangle as k
-
-    return Kernels(k.from_raw, k.to_raw, k.sphere_distance, k.signed_distance, k.inside)
-
-
 SPHERE_TRIANGLE = register(
     HandleType(
         name="sphere_triangle",
+        num_params=_st.NUM_PARAMS,
         param_names=("r1", "r2", "r3", "c1x", "c1y", "c1z", "c2x", "c2y", "c2z", "c3x", "c3y", "c3z"),
-        kernels=_sphere_triangle_kernels,
+        from_raw=_st.from_raw,
+        to_raw=_st.to_raw,
+        distance=_st.sphere_distance,
+        signed_distance=_st.signed_distance,
+        inside=_st.inside,
         mesh=sphere_triangle_mesh,
         validate=_sphere_triangle_validate,
     )
@@ -289,7 +230,8 @@ def superquadric_mesh(params: np.ndarray, n_lat: int = 24, n_lon: int = 48) -> t
     co, so = _sgnpow(np.cos(omega), e2), _sgnpow(np.sin(omega), e2)
     rings = np.stack([ce * co, ce * so, np.broadcast_to(se, (n_lat - 1, n_lon))], axis=-1).reshape(-1, 3)
     local = np.concatenate([[[0.0, 0.0, -1.0]], rings, [[0.0, 0.0, 1.0]]]) * l
-    return params[0:3] + local @ rotation_matrices(params).T, _lat_lon_faces(n_lat, n_lon).copy()
+    _, _, R = _cuboid.split(params[:12])
+    return params[0:3] + local @ R.T, _lat_lon_faces(n_lat, n_lon).copy()
 
 
 def _superquadric_validate(params: np.ndarray) -> str | None:
@@ -303,18 +245,16 @@ def _superquadric_validate(params: np.ndarray) -> str | None:
     return None
 
 
-@cache
-def _superquadric_kernels() -> Kernels:
-    from shapehandles.kernels import superquadric as k
-
-    return Kernels(k.from_raw, k.to_raw, k.signed_distance, k.signed_distance, k.inside)
-
-
 SUPERQUADRIC = register(
     HandleType(
         name="superquadric",
+        num_params=_sq.NUM_PARAMS,
         param_names=CUBOID.param_names + ("e1", "e2"),
-        kernels=_superquadric_kernels,
+        from_raw=_sq.from_raw,
+        to_raw=_sq.to_raw,
+        distance=_sq.signed_distance,
+        signed_distance=_sq.signed_distance,
+        inside=_sq.inside,
         mesh=superquadric_mesh,
         validate=_superquadric_validate,
     )

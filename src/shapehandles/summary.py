@@ -4,6 +4,9 @@ Fast on big sets (10,000 handles in seconds, not minutes): the union volume test
 only at the points in its bounding box, many handles per call of the inside test (equal to
 testing every handle at every point), and cuboids and sphere-triangles get their bounds and
 volumes without building meshes. Long work shows a progress bar on stderr.
+
+All of it is numpy: the inside tests are the handle types' own kernels run on numpy arrays
+(:mod:`shapehandles.kernels.xp`), so ``shapehandles info`` never imports torch.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from shapehandles.eval.boxes import BOUNDS, BoxIndex
 from shapehandles.handle_file import HandleSet
 
 CHUNK = 500  # handles whose candidate points are gathered at once (and the unit of progress)
@@ -34,24 +38,17 @@ def union_occupancy(handles: HandleSet, points: np.ndarray, progress: bool | Non
     """``(N,)`` bool: inside some existing handle; equal to testing every handle at every point.
 
     Each handle is tested only on the not yet claimed points in its bounding box, like
-    :func:`shapehandles.eval.occupancy.handles_occupancy`, but the (point, handle) pairs of
-    :data:`CHUNK` handles go through the inside test at once: with thousands of small handles
-    the per-handle calls, not the arithmetic, are what costs.
+    :func:`shapehandles.eval.occupancy.handles_occupancy` (there on tensors), but the (point,
+    handle) pairs of :data:`CHUNK` handles go through the inside test at once: with thousands
+    of small handles the per-handle calls, not the arithmetic, are what costs.
     """
-    import torch
-
-    from shapehandles.apps.latent import torch_threads
-    from shapehandles.eval.occupancy import BOUNDS, INSIDE, PointIndex
-
     ex = handles.existing()
-    index = PointIndex(points)
+    index = BoxIndex(points)
     occ = np.zeros(len(index), dtype=bool)
     box = BOUNDS[ex.type](ex.params) if ex.type in BOUNDS else None
-    inside = INSIDE.get(ex.type, ex.handle_type.inside)
-    params = torch.as_tensor(ex.params, dtype=torch.float64)
+    inside = ex.handle_type.inside
     everything = np.arange(len(index))
-    # One torch thread: on a busy CPU, more threads on these mid-sized tensors are several times slower.
-    with torch.no_grad(), torch_threads(1), _bar(len(ex), "union volume", progress) as bar:
+    with _bar(len(ex), "union volume", progress) as bar:
         for start in range(0, len(ex), CHUNK):
             ks = range(start, min(start + CHUNK, len(ex)))
             cands = [everything if box is None else index.in_box(box[k, 0], box[k, 1]) for k in ks]
@@ -62,7 +59,7 @@ def union_occupancy(handles: HandleSet, points: np.ndarray, progress: bool | Non
                 p, k = pts[s : s + PAIRS], owner[s : s + PAIRS]
                 free = ~occ[p]  # an earlier batch of this chunk may have claimed some
                 p, k = p[free], k[free]
-                hit = inside(index.tensor[p][:, None, :], params[k])[:, 0].numpy()
+                hit = inside(index.points[p][:, None, :], ex.params[k])[:, 0]
                 occ[p[hit]] = True
             bar.update(len(ks))
     return occ
@@ -90,12 +87,10 @@ def _bounds_and_volume(ex: HandleSet, progress: bool | None) -> tuple[np.ndarray
     """The bounds of the handles' meshes and the handles' own volumes added up.
 
     Cuboids and sphere-triangles need no meshes: their exact boxes (:data:`BOUNDS
-    <shapehandles.eval.occupancy.BOUNDS>`) are their meshes' bounds (a box's corners; the
+    <shapehandles.eval.boxes.BOUNDS>`) are their meshes' bounds (a box's corners; the
     icosphere's vertices include its poles), a box's volume is ``8 lx ly lz``, and a
     sphere-triangle's mesh is a convex hull whose volume qhull gives directly.
     """
-    from shapehandles.eval.occupancy import BOUNDS
-
     if ex.type == "cuboid":
         box = BOUNDS["cuboid"](ex.params)
         return box[:, 0].min(0), box[:, 1].max(0), float(8.0 * np.prod(ex.params[:, 3:6], axis=1).sum())

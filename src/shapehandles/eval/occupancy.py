@@ -19,9 +19,9 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from shapehandles.eval.boxes import BOUNDS, BoxIndex
 from shapehandles.eval.fast_inside import sphere_triangle_inside
 from shapehandles.handle_file import EXISTS, HandleSet
-from shapehandles.kernels.rotation import rotation_6d_to_matrix
 
 
 def mesh_occupancy(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, threshold: float = 0.5) -> np.ndarray:
@@ -32,35 +32,6 @@ def mesh_occupancy(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, 
     f = np.ascontiguousarray(faces, dtype=np.int64)
     q = np.ascontiguousarray(points, dtype=np.float64)
     return igl.fast_winding_number(v, f, q) > threshold
-
-
-# --- bounding boxes per handle type -----------------------------------------------------
-
-
-def _cuboid_bounds(params: np.ndarray) -> np.ndarray:
-    p = torch.as_tensor(params, dtype=torch.float64)
-    R = rotation_6d_to_matrix(p[:, 6:9], p[:, 9:12]).numpy()  # columns = box axes
-    half = np.abs(R) @ params[:, 3:6, None]  # (K, 3, 1): world half-extent of each box
-    c = params[:, 0:3]
-    return np.stack([c - half[..., 0], c + half[..., 0]], axis=1)
-
-
-def _sphere_triangle_bounds(params: np.ndarray) -> np.ndarray:
-    r = np.maximum(params[:, 0:3], 0.0)[..., None]
-    c = params[:, 3:12].reshape(-1, 3, 3)
-    return np.stack([(c - r).min(axis=1), (c + r).max(axis=1)], axis=1)
-
-
-# Axis-aligned bounds ``(K, D) -> (K, 2, 3)`` (lo, hi) that contain each handle's volume, by type
-# name: exact for cuboids and sphere-triangles; a superquadric lies in its box (same first 12 params).
-# A type without an entry is tested at every point (correct, only slower).
-BOUNDS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "cuboid": _cuboid_bounds,
-    "sphere_triangle": _sphere_triangle_bounds,
-    "superquadric": _cuboid_bounds,
-}
-
-_PAD = 1e-9  # grow boxes a hair so that points on a handle's boundary are never pruned
 
 
 def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -114,26 +85,12 @@ SCREENS: dict[str, Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarr
 }
 
 
-class PointIndex:
-    """Points sorted by ``x`` so that the points in an axis-aligned box are found fast."""
+class PointIndex(BoxIndex):
+    """A :class:`~shapehandles.eval.boxes.BoxIndex` that also holds its points as a tensor."""
 
     def __init__(self, points: np.ndarray, dtype: torch.dtype = torch.float64):
-        self.points = np.ascontiguousarray(points, dtype=np.float64)
-        self.order = np.argsort(self.points[:, 0], kind="stable")
-        self.sorted = self.points[self.order]
-        self.xs = self.sorted[:, 0]
+        super().__init__(points)
         self.tensor = torch.tensor(self.points, dtype=dtype)
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-    def in_box(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Indices (into the original order) of the points with ``lo <= p <= hi``."""
-        a = np.searchsorted(self.xs, lo[0] - _PAD, side="left")
-        b = np.searchsorted(self.xs, hi[0] + _PAD, side="right")
-        s = self.sorted[a:b, 1:]
-        m = (s[:, 0] >= lo[1] - _PAD) & (s[:, 0] <= hi[1] + _PAD) & (s[:, 1] >= lo[2] - _PAD) & (s[:, 1] <= hi[2] + _PAD)
-        return self.order[a:b][m]
 
 
 def handles_occupancy(

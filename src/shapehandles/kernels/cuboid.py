@@ -8,11 +8,14 @@ minus the distance to the nearest face inside.
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
-from shapehandles.kernels import fused
 from shapehandles.kernels.rotation import rotation_6d_to_matrix
 from shapehandles.kernels.safe import safe_norm
+from shapehandles.kernels.xp import namespace, torch
+
+if TYPE_CHECKING:
+    import torch  # noqa: F811 - for annotations; at run time the lazy module
 
 NUM_PARAMS = 12
 
@@ -23,11 +26,11 @@ def split(params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tenso
 
 
 def to_local(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """Local box coordinates ``q = R^T (p - c)``: points ``(..., P, 3)``, params ``(..., 12)``."""
+    """Local box coordinates ``q = R^T (p - c)``: points ``(..., P, 3)``, params ``(..., 12)`` (or numpy)."""
     c, _, R = split(params)
     d = points - c[..., None, :]
     # q_k = sum_i d_i R_ik  (R^T d for each point)
-    return torch.einsum("...pi,...ik->...pk", d, R)
+    return namespace(params).einsum("...pi,...ik->...pk", d, R)
 
 
 def signed_distance(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
@@ -35,6 +38,8 @@ def signed_distance(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
 
     Shared ``(P, 3)`` points on the CPU take the fused kernel of :mod:`shapehandles.kernels.fused`.
     """
+    from shapehandles.kernels import fused
+
     if fused.applies(points, params):
         c, l, R = split(params)
         return fused.box_field(c, l, R, points)
@@ -47,19 +52,19 @@ def signed_distance(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
 
 
 def inside(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """Boolean occupancy of the closed box."""
+    """Boolean occupancy of the closed box (tensors or numpy arrays)."""
+    xp = namespace(params)
     q = to_local(points, params)
-    return (q.abs() <= params[..., None, 3:6]).all(dim=-1)
+    return xp.all(xp.abs(q) <= params[..., None, 3:6], -1)
 
 
 def corners(params: torch.Tensor) -> torch.Tensor:
-    """The 8 corners ``(..., 8, 3)`` in world coordinates, ordered by sign pattern (x fastest)."""
+    """The 8 corners ``(..., 8, 3)`` in world coordinates, ordered by sign pattern (x fastest); or numpy."""
+    xp = namespace(params)
     c, l, R = split(params)
-    s = torch.tensor(
-        [[x, y, z] for z in (-1, 1) for y in (-1, 1) for x in (-1, 1)], dtype=params.dtype, device=params.device
-    )
+    s = xp.const([[x, y, z] for z in (-1, 1) for y in (-1, 1) for x in (-1, 1)], params)
     local = s * l[..., None, :]
-    return c[..., None, :] + torch.einsum("...ij,...pj->...pi", R, local)
+    return c[..., None, :] + xp.einsum("...ij,...pj->...pi", R, local)
 
 
 def volume(params: torch.Tensor) -> torch.Tensor:

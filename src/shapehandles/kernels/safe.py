@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
+
+from shapehandles.kernels.xp import namespace, torch
+
+if TYPE_CHECKING:
+    import torch  # noqa: F811 - for annotations; at run time the lazy module
 
 
 def safe_norm(x: torch.Tensor, dim: int = -1, eps: float = 1e-12, keepdim: bool = False) -> torch.Tensor:
-    """Euclidean norm with a finite (zero) gradient at ``x = 0``.
+    """Euclidean norm with a finite (zero) gradient at ``x = 0`` (also on numpy arrays).
 
     ``sqrt`` is only evaluated where the squared norm exceeds ``eps``; elsewhere the result is
     the exact value 0 up to ``sqrt(eps)`` and the gradient is 0 instead of NaN.
     """
-    sq = (x * x).sum(dim=dim, keepdim=keepdim)
+    xp = namespace(x)
+    sq = xp.sum(x * x, dim, keepdim)
     big = sq > eps
-    return torch.where(big, torch.sqrt(torch.where(big, sq, torch.ones_like(sq))), torch.zeros_like(sq))
+    return xp.where(big, xp.sqrt(xp.where(big, sq, xp.ones_like(sq))), xp.zeros_like(sq))
 
 
 def safe_sqrt(x: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:

@@ -16,10 +16,13 @@ Two distances live here:
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
-from shapehandles.kernels import fused
 from shapehandles.kernels.safe import safe_norm
+from shapehandles.kernels.xp import namespace, torch
+
+if TYPE_CHECKING:
+    import torch  # noqa: F811 - for annotations; at run time the lazy module
 
 NUM_PARAMS = 12
 _EPS = 1e-10
@@ -35,6 +38,8 @@ def sphere_distance(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
 
     Shared ``(P, 3)`` points on the CPU take the fused kernel of :mod:`shapehandles.kernels.fused`.
     """
+    from shapehandles.kernels import fused
+
     r, c = split(params)
     if fused.applies(points, params):
         return fused.sphere_field(r, c, points)
@@ -48,25 +53,26 @@ def _edge_param(q: torch.Tensor, d: torch.Tensor, dr: torch.Tensor) -> torch.Ten
     ``q`` is ``(..., P, 3)`` (point minus the first centre), ``d`` ``(..., 1, 3)`` and ``dr``
     ``(..., 1)`` the centre and radius differences along the edge.
     """
+    xp = namespace(q)
     L = safe_norm(d)  # (..., 1)
-    Ls = L.clamp_min(_EPS)
-    a = (q * d).sum(-1) / Ls  # axial coordinate
-    h = torch.sqrt(((q * q).sum(-1) - a * a).clamp_min(0.0))  # distance from the axis
+    Ls = xp.clamp_min(L, _EPS)
+    a = xp.sum(q * d, -1) / Ls  # axial coordinate
+    h = xp.sqrt(xp.clamp_min(xp.sum(q * q, -1) - a * a, 0.0))  # distance from the axis
     k = dr / Ls
-    cone = k.abs() < 1.0 - 1e-9
-    kk = k.clamp(-1.0 + 1e-9, 1.0 - 1e-9)
-    s = a + kk * h / torch.sqrt(1.0 - kk * kk)
-    t = (s / Ls).clamp(0.0, 1.0)
+    cone = xp.abs(k) < 1.0 - 1e-9
+    kk = xp.clamp(k, -1.0 + 1e-9, 1.0 - 1e-9)
+    s = a + kk * h / xp.sqrt(1.0 - kk * kk)
+    t = xp.clamp(s / Ls, 0.0, 1.0)
     # One ball contains the other (|dr| >= L, including coincident centres): the bigger ball.
-    t_ball = (dr > 0).to(q.dtype).expand_as(t)
-    return torch.where(cone & (L > _EPS), t, t_ball)
+    t_ball = xp.expand_as(xp.astype(dr > 0, q), t)
+    return xp.where(cone & (L > _EPS), t, t_ball)
 
 
 def _edge_value(points: torch.Tensor, ca: torch.Tensor, cb: torch.Tensor, ra: torch.Tensor, rb: torch.Tensor):
     """Signed distance to the round cone hull of balls ``(ca, ra)`` and ``(cb, rb)``."""
     ca_, cb_ = ca[..., None, :], cb[..., None, :]
     ra_, rb_ = ra[..., None], rb[..., None]
-    with torch.no_grad():
+    with namespace(points).no_grad():
         t = _edge_param(points - ca_, cb_ - ca_, rb_ - ra_)
     centre = ca_ + t[..., None] * (cb_ - ca_)
     return safe_norm(points - centre) - (ra_ + t * (rb_ - ra_))
@@ -77,56 +83,58 @@ def _face_lambda(points: torch.Tensor, r: torch.Tensor, c: torch.Tensor):
 
     Returns ``(lam (..., P, 3), valid (..., P))`` without gradients.
     """
+    xp = namespace(points)
     c1, c2, c3 = c[..., 0, :], c[..., 1, :], c[..., 2, :]
     e1, e2 = c2 - c1, c3 - c1
     dr1, dr2 = r[..., 1] - r[..., 0], r[..., 2] - r[..., 0]
-    g11, g12, g22 = (e1 * e1).sum(-1), (e1 * e2).sum(-1), (e2 * e2).sum(-1)
+    g11, g12, g22 = xp.sum(e1 * e1, -1), xp.sum(e1 * e2, -1), xp.sum(e2 * e2, -1)
     det = g11 * g22 - g12 * g12
-    scale = (g11 * g22).clamp_min(_EPS)
+    scale = xp.clamp_min(g11 * g22, _EPS)
     tri_ok = det > 1e-9 * scale
-    det_s = torch.where(tri_ok, det, torch.ones_like(det))
+    det_s = xp.where(tri_ok, det, xp.ones_like(det))
     # In-plane part of the tangent-plane normal: n.e1 = -dr1, n.e2 = -dr2.
     alpha = (g22 * (-dr1) - g12 * (-dr2)) / det_s
     beta = (g11 * (-dr2) - g12 * (-dr1)) / det_s
     m = alpha[..., None] * e1 + beta[..., None] * e2
-    m2 = (m * m).sum(-1)
-    N = torch.linalg.cross(e1, e2, dim=-1)
-    N = N / safe_norm(N, keepdim=True).clamp_min(_EPS)
-    gamma_abs = torch.sqrt((1.0 - m2).clamp_min(0.0))
+    m2 = xp.sum(m * m, -1)
+    N = xp.cross(e1, e2)
+    N = N / xp.clamp_min(safe_norm(N, keepdim=True), _EPS)
+    gamma_abs = xp.sqrt(xp.clamp_min(1.0 - m2, 0.0))
     ok = tri_ok & (m2 < 1.0 - 1e-9)
     rel = points - c1[..., None, :]
-    s0 = (rel * N[..., None, :]).sum(-1)
-    sign = torch.where(s0 >= 0, 1.0, -1.0).to(points.dtype)
+    s0 = xp.sum(rel * N[..., None, :], -1)
+    sign = xp.astype(xp.where(s0 >= 0, 1.0, -1.0), points)
     gamma = sign * gamma_abs[..., None]
     n = m[..., None, :] + gamma[..., None] * N[..., None, :]
-    s = s0 / torch.where(gamma.abs() > 1e-12, gamma, torch.ones_like(gamma))
+    s = s0 / xp.where(xp.abs(gamma) > 1e-12, gamma, xp.ones_like(gamma))
     w = rel - s[..., None] * n  # foot point minus c1, in the triangle's plane
-    w1, w2 = (w * e1[..., None, :]).sum(-1), (w * e2[..., None, :]).sum(-1)
+    w1, w2 = xp.sum(w * e1[..., None, :], -1), xp.sum(w * e2[..., None, :], -1)
     l2 = (g22[..., None] * w1 - g12[..., None] * w2) / det_s[..., None]
     l3 = (g11[..., None] * w2 - g12[..., None] * w1) / det_s[..., None]
     l1 = 1.0 - l2 - l3
-    lam = torch.stack([l1, l2, l3], dim=-1)
-    valid = ok[..., None] & (lam >= -1e-9).all(dim=-1)
-    return lam.clamp_min(0.0), valid
+    lam = xp.stack([l1, l2, l3], -1)
+    valid = ok[..., None] & xp.all(lam >= -1e-9, -1)
+    return xp.clamp_min(lam, 0.0), valid
 
 
 def signed_distance(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """Signed distance to the sphere-triangle volume: ``(..., P, 3), (..., 12) -> (..., P)``."""
+    """Signed distance to the sphere-triangle volume: ``(..., P, 3), (..., 12) -> (..., P)`` (or numpy)."""
+    xp = namespace(params)
     r, c = split(params)
     candidates = [
         _edge_value(points, c[..., i, :], c[..., j, :], r[..., i], r[..., j]) for i, j in ((0, 1), (1, 2), (0, 2))
     ]
-    with torch.no_grad():
+    with xp.no_grad():
         lam, valid = _face_lambda(points, r, c)
-    centre = torch.einsum("...pk,...kj->...pj", lam, c)
-    radius = (lam * r[..., None, :]).sum(-1)
+    centre = xp.einsum("...pk,...kj->...pj", lam, c)
+    radius = xp.sum(lam * r[..., None, :], -1)
     face = safe_norm(points - centre) - radius
-    candidates.append(torch.where(valid, face, torch.full_like(face, float("inf"))))
-    return torch.stack(candidates, dim=-1).min(dim=-1).values
+    candidates.append(xp.where(valid, face, xp.full_like(face, float("inf"))))
+    return xp.amin(xp.stack(candidates, -1), -1)
 
 
 def inside(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """Boolean occupancy of the sphere-triangle volume."""
+    """Boolean occupancy of the sphere-triangle volume (tensors or numpy arrays)."""
     return signed_distance(points, params) <= 0.0
 
 

@@ -17,10 +17,14 @@ is the inside test, and ``|d|`` is never below the Euclidean distance to the sur
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
 from shapehandles.kernels import cuboid
 from shapehandles.kernels.safe import safe_norm
+from shapehandles.kernels.xp import namespace, torch
+
+if TYPE_CHECKING:
+    import torch  # noqa: F811 - for annotations; at run time the lazy module
 
 NUM_PARAMS = 14
 _TINY = 1e-20  # keeps log((q/l)^2) finite (with finite gradients) where a coordinate is 0
@@ -40,12 +44,13 @@ def to_local(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
 
 
 def log_inside_outside(q: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """``log F(q)`` at local points ``q (..., P, 3)`` -> ``(..., P)`` (a logaddexp of log powers)."""
-    l = params[..., None, 3:6].clamp_min(_MIN_HALF)
-    e1, e2 = (e[..., None].clamp_min(_MIN_E) for e in exponents(params))
-    a = torch.log((q / l).square() + _TINY)  # log (q_i / l_i)^2
-    xy = torch.logaddexp(a[..., 0] / e2, a[..., 1] / e2)
-    return torch.logaddexp(xy * (e2 / e1), a[..., 2] / e1)
+    """``log F(q)`` at local points ``q (..., P, 3)`` -> ``(..., P)`` (a logaddexp of log powers; or numpy)."""
+    xp = namespace(params)
+    l = xp.clamp_min(params[..., None, 3:6], _MIN_HALF)
+    e1, e2 = (xp.clamp_min(e[..., None], _MIN_E) for e in exponents(params))
+    a = xp.log(xp.square(q / l) + _TINY)  # log (q_i / l_i)^2
+    xy = xp.logaddexp(a[..., 0] / e2, a[..., 1] / e2)
+    return xp.logaddexp(xy * (e2 / e1), a[..., 2] / e1)
 
 
 def inside_outside(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
@@ -54,7 +59,7 @@ def inside_outside(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
 
 
 def inside(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """Boolean occupancy of the closed superquadric, ``F <= 1``."""
+    """Boolean occupancy of the closed superquadric, ``F <= 1`` (tensors or numpy arrays)."""
     return log_inside_outside(to_local(points, params), params) <= 0.0
 
 

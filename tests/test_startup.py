@@ -1,0 +1,77 @@
+"""Start-up: ``info``, ``export``, ``--help`` and every ``COMMAND --help`` never import torch (issue #13).
+
+Each command runs in a fresh interpreter, which then reports whether ``torch`` was imported: the
+hard test. Wall times depend on the machine's load, so they are only printed (``pytest -s``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from shapehandles.cli.main import available_commands
+from shapehandles.handle_file import Frame, HandleSet, save_handles
+
+# Runs the CLI in-process, then prints whether torch got imported (the last line of stdout).
+_PROBE = """
+import json, sys
+from shapehandles.cli.main import main
+try:
+    main(sys.argv[1:])
+    code = 0
+except SystemExit as e:
+    code = e.code or 0
+print(json.dumps({"code": code, "torch": "torch" in sys.modules}))
+"""
+
+
+def _probe(*args: str) -> tuple[dict, float]:
+    start = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-c", _PROBE, *map(str, args)], capture_output=True, text=True, timeout=120,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+    wall = time.perf_counter() - start
+    assert proc.stdout.strip(), proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1]), wall
+
+
+def _sets(tmp_path):
+    """One small handle file of every type, with a frame (what parse writes)."""
+    rng = np.random.default_rng(0)
+    c = rng.uniform(-0.5, 0.5, (8, 3))
+    box = np.concatenate([c, rng.uniform(0.05, 0.3, (8, 3)), rng.normal(size=(8, 6))], 1)
+    tri = np.concatenate([rng.uniform(0.02, 0.15, (8, 3)), (c[:, None] + rng.normal(0, 0.15, (8, 3, 3))).reshape(8, 9)], 1)
+    sq = np.concatenate([box, rng.uniform(0.2, 2.0, (8, 2))], 1)
+    out = {}
+    for kind, params in (("cuboid", box), ("sphere_triangle", tri), ("superquadric", sq)):
+        out[kind] = save_handles(HandleSet(kind, params, frame=Frame(np.ones(3), 2.0)), tmp_path / f"{kind}.json")
+    return out
+
+
+def _commands():
+    argvs = [["--help"], ["train", "cuboid-parse", "--help"]]
+    return argvs + [[name, "--help"] for name in available_commands()]
+
+
+@pytest.mark.parametrize("argv", _commands(), ids=" ".join)
+def test_help_does_not_import_torch(argv):
+    result, wall = _probe(*argv)
+    print(f"{' '.join(argv)}: {wall:.2f} s")
+    assert result == {"code": 0, "torch": False}
+
+
+@pytest.mark.parametrize("kind", ["cuboid", "sphere_triangle", "superquadric"])
+def test_info_and_export_do_not_import_torch(tmp_path, kind):
+    path = _sets(tmp_path)[kind]
+    for argv in (["info", path], ["info", path, "--json-output"], ["export", path, "-o", tmp_path / "x.glb"]):
+        result, wall = _probe(*argv)
+        print(f"{argv[0]} {kind}: {wall:.2f} s")
+        assert result == {"code": 0, "torch": False}, argv
+    assert (tmp_path / "x.glb").stat().st_size > 0
