@@ -14,7 +14,7 @@ from shapehandles.data.spheremesh import handle_params
 from shapehandles.data.spheremesh.decimate import Replay
 from shapehandles.data.spheremesh.pipeline import _mesh_edges, _prepare, decimate_mesh
 from shapehandles.data.spheremesh.sqem import face_planes, vertex_quadrics
-from shapehandles.data.spheremesh.surface import SurfaceDistance
+from shapehandles.data.spheremesh.surface import SurfaceDistance, union_sdf
 from shapehandles.handles import sample_triangles
 
 
@@ -44,7 +44,36 @@ def test_certified_misses_are_lower_bounds_and_passes_are_exact():
         else:
             passes += h < 0.1
             assert (h, mean) == exact, count
-    assert misses >= 3 and passes >= 3  # both shortcuts were exercised on this shape
+    assert misses >= 3 and passes >= 3
+
+
+def sphere_points(radius: float, n: int, seed: int) -> np.ndarray:
+    u = np.random.default_rng(seed).normal(size=(n, 3))
+    return radius * u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+def ball(*spheres: tuple[float, float, float, float]) -> np.ndarray:
+    """Sphere-triangle handles that are single balls ``(x, y, z, r)``."""
+    s = np.array(spheres, dtype=np.float64)
+    return np.concatenate([np.repeat(s[:, 3:], 3, axis=1), np.tile(s[:, :3], 3)], axis=1)
+
+
+def test_misses_inside_the_union_or_off_the_mesh_are_certified_from_the_samples():
+    """Where the signed distance proves nothing, the samples do: a mesh part deep inside a ball
+    (the witnesses, after one full miss) and a ball far from the mesh (the cut-off query)."""
+    mesh = np.concatenate([sphere_points(1.0, 1500, 0), sphere_points(0.1, 300, 1)])  # a shell and a core
+    one = ball((0, 0, 0, 1.0))
+    assert union_sdf(mesh, one).max() < 0.2  # no mesh sample lies outside the ball
+    metric, plain = SurfaceDistance(mesh), SurfaceDistance(mesh)
+    exact = plain(one, 2000, 0)
+    assert metric.below(one, 2000, 0, 0.2) == exact and exact[0] > 0.8  # the core is far: a full miss
+    h, mean = metric.below(one, 2000, 0, 0.2)  # now the core's samples are the witnesses
+    assert mean is None and 0.2 <= h <= exact[0]
+    shell = SurfaceDistance(mesh[:1500])
+    two = ball((0, 0, 0, 1.0), (3.0, 0, 0, 0.2))
+    assert union_sdf(mesh[:1500], two).max() < 0.2
+    h, mean = shell.below(two, 2000, 0, 0.2)
+    assert mean is None and 0.2 <= h <= SurfaceDistance(mesh[:1500])(two, 2000, 0)[0]
 
 
 def test_vertex_quadrics_equal_one_bincount_per_corner_bit_for_bit():

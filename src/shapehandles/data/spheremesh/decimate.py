@@ -56,35 +56,42 @@ def _bound(mode: int, u: int, v: int, tau: np.ndarray, wlo: np.ndarray, whi: np.
 
 
 @njit(cache=True)
-def _heap_push(heap: np.ndarray, size: int, cost: np.ndarray, item: int) -> int:
+def _heap_push(heap: np.ndarray, key: np.ndarray, size: int, item: int, k: float) -> int:
+    """Binary min-heap of ``item`` ids with their costs ``key`` kept beside them (no indirection)."""
     i = size
-    heap[i] = item
     while i > 0:
         p = (i - 1) >> 1
-        if cost[heap[p]] <= cost[heap[i]]:
+        if key[p] <= k:
             break
-        heap[p], heap[i] = heap[i], heap[p]
+        heap[i] = heap[p]
+        key[i] = key[p]
         i = p
+    heap[i] = item
+    key[i] = k
     return size + 1
 
 
 @njit(cache=True)
-def _heap_pop(heap: np.ndarray, size: int, cost: np.ndarray) -> tuple[int, int]:
+def _heap_pop(heap: np.ndarray, key: np.ndarray, size: int) -> tuple[int, int]:
     top = heap[0]
     size -= 1
-    heap[0] = heap[size]
+    x = heap[size]
+    kx = key[size]
     i = 0
     while True:
         left = 2 * i + 1
         if left >= size:
             break
         m = left
-        if left + 1 < size and cost[heap[left + 1]] < cost[heap[left]]:
+        if left + 1 < size and key[left + 1] < key[left]:
             m = left + 1
-        if cost[heap[i]] <= cost[heap[m]]:
+        if kx <= key[m]:
             break
-        heap[m], heap[i] = heap[i], heap[m]
+        heap[i] = heap[m]
+        key[i] = key[m]
         i = m
+    heap[i] = x
+    key[i] = kx
     return top, size
 
 
@@ -198,6 +205,7 @@ def collapse_loop(
     cs = np.empty((cap, 4))
     ccost = np.empty(cap)
     heap = np.empty(cap, np.int64)
+    hkey = np.empty(cap)
     ncand = 0
     hsize = 0
     stages = np.zeros(4, np.int64)
@@ -211,7 +219,7 @@ def collapse_loop(
         stages[st] += 1
         cu[ncand], cv[ncand], ccost[ncand] = u, v, cost
         cs[ncand] = out
-        hsize = _heap_push(heap, hsize, ccost, ncand)
+        hsize = _heap_push(heap, hkey, hsize, ncand, cost)
         ncand += 1
 
     children = np.empty((nv, 2), np.int64)
@@ -222,7 +230,7 @@ def collapse_loop(
     k = 0
     tmp = np.empty(64, np.int64)
     while nalive > stop_count and hsize > 0:
-        item, hsize = _heap_pop(heap, hsize, ccost)
+        item, hsize = _heap_pop(heap, hkey, hsize)
         u, v = cu[item], cv[item]
         if not (alive[u] and alive[v]):
             continue
@@ -308,11 +316,12 @@ def collapse_loop(
                     cs = _grow(cs, need)
                     ccost = _grow(ccost, need)
                     heap = _grow(heap, need)
+                    hkey = _grow(hkey, need)
                 cost, st = _evaluate_pair(w, x, A, b, c, sph, Q, q, out, work, _bound(mode, w, x, tau, wlo, whi), reg)
                 stages[st] += 1
                 cu[ncand], cv[ncand], ccost[ncand] = w, x, cost
                 cs[ncand] = out
-                hsize = _heap_push(heap, hsize, ccost, ncand)
+                hsize = _heap_push(heap, hkey, hsize, ncand, cost)
                 ncand += 1
     return children[:k].copy(), spheres[:k].copy(), costs[:k].copy(), stages
 

@@ -302,14 +302,26 @@ class SurfaceDistance:
     def below(self, params: np.ndarray, n: int, seed: int, bound: float) -> tuple[float, float | None]:
         """``__call__``'s ``(hausdorff, mean)``, or ``(lower bound >= bound, None)`` once a miss is certain.
 
-        A sphere-mesh of the adaptive search usually misses the bound near the same spot as the
-        previous one, so the cheap certificates go first: the previous miss's farthest mesh samples
-        (brute force against the new samples), then the sphere-mesh samples against the mesh's
-        tree with ``bound`` as cut-off. Only a sphere-mesh that passes both pays for a k-d tree of
-        its own samples; what it returns is then exactly ``__call__``'s (same samples, same queries).
+        Every sample of the sphere-mesh lies inside the union of its handles (the hull meshes are
+        inscribed), so a mesh sample outside the union by ``d`` is at least ``d`` from every sample:
+        a miss is certain, before any sampling, when the union's signed distance reaches ``bound``.
+        That is tried first on the previous miss's farthest mesh samples (the witnesses), then on
+        all of them; after sampling, the witnesses against the samples (brute force), then the
+        samples against the mesh's tree with ``bound`` as cut-off. Only a sphere-mesh that passes
+        all of these pays for a k-d tree of its own samples, and then gets exactly ``__call__``'s
+        values (same samples, same queries).
         """
         from scipy.spatial import cKDTree
 
+        margin = bound * (1.0 + 1e-9)  # for the rounding of the signed distance
+        if len(self.witnesses):
+            outside = union_sdf(self.points[self.witnesses], params).max()
+            if outside >= margin:
+                return float(outside), None
+        sdf = union_sdf(self.points, params)
+        if sdf.max() >= margin:
+            self.witnesses = np.argsort(sdf, kind="stable")[-WITNESSES:]
+            return float(sdf.max()), None
         sm = sample_sphere_mesh(params, n, seed)
         if len(sm) == 0:
             return float("inf"), float("inf")
