@@ -75,7 +75,7 @@ def vertex_thickness(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarra
     against them (open or badly oriented parts), give no estimate; a vertex with none gets
     ``inf`` (the caller falls back to ``width``).
     """
-    import igl
+    from shapehandles.data.spheremesh.rays import RayCaster
 
     fidx = np.flatnonzero(areas > 0)
     best = np.full(len(faces), np.inf)
@@ -84,12 +84,11 @@ def vertex_thickness(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarra
         n = normals[fidx]
         origin = np.ascontiguousarray(vertices[faces[fidx]].mean(axis=1) - 1e-7 * scale * n)
         e1, e2 = _tangent_basis(n)
-        tree = igl.AABB()
-        tree.init(vertices, faces)
+        tree = RayCaster(vertices, faces)
         th = np.radians(CONE_DEG)
         dirs = [(-n, 1.0)] + [(-np.cos(th) * n + np.sin(th) * e, np.cos(th)) for e in (e1, e2)]
         for d, cos in dirs:
-            hit, t, _ = tree.intersect_ray_first(vertices, faces, origin, np.ascontiguousarray(d))
+            hit, t = tree.first_hits(origin, d)
             ok = (hit >= 0) & np.isfinite(t) & (t > 0)
             # a ray leaving the solid exits through a face turned its way
             ok &= np.einsum("ij,ij->i", normals[np.maximum(hit, 0)], d) > 0
