@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from shapehandles.errors import ShapeHandlesError
-from shapehandles.threads import ENV, available_cores, child_env, threads_for
+from shapehandles.threads import ENV, available_cores, threads_for
 
 
 def test_default_is_the_affinity_mask_split_among_processes(monkeypatch):
@@ -17,7 +17,6 @@ def test_default_is_the_affinity_mask_split_among_processes(monkeypatch):
     cores = len(os.sched_getaffinity(0))
     assert available_cores() == cores and threads_for() == cores
     assert threads_for(2) == max(1, cores // 2) and threads_for(10 * cores) == 1
-    assert child_env({"A": "1"}, 2) == {"A": "1", "OMP_NUM_THREADS": str(max(1, cores // 2))}
 
 
 def test_override_wins_and_bad_values_are_refused(monkeypatch):

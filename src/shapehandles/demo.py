@@ -140,7 +140,7 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
         "cuboid-vae", "--data", str(data), "-o", str(vae_cfg.out), "--iterations", str(vae_cfg.iterations),
         "--seed", str(vae_cfg.seed), "--device", vae_cfg.device, "--checkpoint-every", str(vae_cfg.checkpoint_every)]
     child = subprocess.Popen([sys.executable, "-m", "shapehandles.cli.main", *argv],
-                             stdout=log, stderr=subprocess.STDOUT, env=child_env(threads.child_env(dict(os.environ), 2)))
+                             stdout=log, stderr=subprocess.STDOUT, env=child_env({**os.environ, "OMP_NUM_THREADS": str(threads.threads_for(2))}))
     try:
         with torch_threads(threads.threads_for(2)):
             train_run(parser_cfg, progress=True, resume=_has_checkpoint(parser_cfg.out))

@@ -38,7 +38,3 @@ def threads_for(processes: int = 1) -> int:
         return n
     return max(1, available_cores() // max(1, processes))
 
-
-def child_env(env: dict[str, str], processes: int) -> dict[str, str]:
-    """``env`` for a child process that shares the cores with ``processes - 1`` others."""
-    return {**env, "OMP_NUM_THREADS": str(threads_for(processes))}
