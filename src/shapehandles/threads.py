@@ -37,4 +37,3 @@ def threads_for(processes: int = 1) -> int:
             raise ShapeHandlesError(f"{ENV} must be a whole number >= 1, got {value!r}")
         return n
     return max(1, available_cores() // max(1, processes))
-
