@@ -135,7 +135,8 @@ def test_distributed_shards_are_disjoint_and_cover_the_epoch(data):
 
 def test_presets_are_the_papers_settings():
     p = PRESETS
-    assert set(p) == {"cuboid-parse", "spheremesh-parse", "cuboid-ae", "cuboid-vae", "ablation-joint", "ablation-l2"}
+    assert set(p) == {"cuboid-parse", "spheremesh-parse", "cuboid-ae", "cuboid-vae", "ablation-joint", "ablation-l2",
+                      "unsupervised-cuboid", "unsupervised-superquadric"}  # the baselines: test_unsupervised_train.py
     assert (p["cuboid-parse"].model.num_handles, p["spheremesh-parse"].model.num_handles) == (30, 50)
     assert p["spheremesh-parse"].model.handle_type == "sphere_triangle"
     assert [p[k].model.latent_dim for k in ("cuboid-parse", "cuboid-ae", "cuboid-vae")] == [1024, 512, 256]

@@ -28,6 +28,8 @@ from shapehandles.models.config import ModelConfig
 
 Precision = Literal["auto", "bf16", "fp32"]  # see shapehandles.train.precision
 Schedule = Literal["alternating", "joint"]
+Objective = Literal["supervised", "unsupervised"]
+OBJECTIVES: tuple[str, ...] = ("supervised", "unsupervised")
 SECTIONS = ("model", "loss", "optim")
 
 
@@ -35,6 +37,13 @@ SECTIONS = ("model", "loss", "optim")
 class LossConfig:
     """The training loss: the set losses' similarity and backend, and the VAE's regulariser."""
 
+    objective: Objective = "supervised"
+    """supervised: the set losses against the handle files; unsupervised: the shape's points
+    against the primitives' union, no handles (parsers only; docs/training.md, "Unsupervised parsers")."""
+    samples_per_face: int = 8
+    """unsupervised: surface samples per box face of each primitive and step (6x per primitive)."""
+    parsimony: float = 1e-3
+    """unsupervised: beta of the parsimony term max(1 - sum e, 0) + beta sqrt(sum e)."""
     similarity: Similarity = "field"
     """field: the paper's distance-field similarity; l2: L2 on parameters (ablation)."""
     probes_per_axis: int = 4
@@ -92,6 +101,7 @@ class TrainConfig:
         self.model.validate()
         if self.loss.backend not in BACKENDS:
             raise ShapeHandlesError(f"unknown --backend {self.loss.backend!r}; use one of {', '.join(BACKENDS)}")
+        self._validate_objective()
         for name, value in (("iterations", self.optim.iterations), ("probes_per_axis", self.loss.probes_per_axis),
                             ("checkpoint_every", self.checkpoint_every), ("log_every", self.log_every)):
             if value < 1:
@@ -105,6 +115,25 @@ class TrainConfig:
         if self.loss.vae_c < 0 or self.loss.vae_lambda < 0:
             raise ShapeHandlesError("--vae-c and --vae-lambda must be non-negative")
         return self
+
+    def _validate_objective(self) -> None:
+        from shapehandles.kernels.surface import SAMPLERS
+
+        loss = self.loss
+        if loss.objective not in OBJECTIVES:
+            raise ShapeHandlesError(f"unknown --objective {loss.objective!r}; use one of {', '.join(OBJECTIVES)}")
+        if loss.objective != "unsupervised":
+            return
+        if self.model.kind != "parser":
+            raise ShapeHandlesError(f"--objective unsupervised trains parsers only, not --kind {self.model.kind}")
+        if self.model.handle_type not in SAMPLERS:
+            raise ShapeHandlesError(
+                f"--objective unsupervised needs {' or '.join(SAMPLERS)} handles, not {self.model.handle_type}"
+            )
+        if loss.samples_per_face < 1:
+            raise ShapeHandlesError(f"--samples-per-face must be at least 1, got {loss.samples_per_face}")
+        if not loss.parsimony >= 0:  # NaN too
+            raise ShapeHandlesError(f"--parsimony must be non-negative, got {loss.parsimony}")
 
     def stages(self) -> list[str]:
         """Stage names in order: ``params`` then ``existence``, or one ``joint`` stage."""
@@ -215,6 +244,16 @@ PRESETS: dict[str, TrainConfig] = {
     ),
     "ablation-l2": _preset(
         "ablation-l2", kind="autoencoder", handle_type="cuboid", num_handles=30, latent_dim=512, similarity="l2"
+    ),
+    # Baselines (#16): Tulsiani et al. 2017 / Paschalidou et al. 2019 in this framework, 20 primitives as
+    # theirs, trained jointly (docs/training.md, "Unsupervised parsers").
+    "unsupervised-cuboid": _preset(
+        "unsupervised-cuboid", kind="parser", handle_type="cuboid", num_handles=20, latent_dim=1024,
+        objective="unsupervised", schedule="joint",
+    ),
+    "unsupervised-superquadric": _preset(
+        "unsupervised-superquadric", kind="parser", handle_type="superquadric", num_handles=20, latent_dim=1024,
+        objective="unsupervised", schedule="joint",
     ),
 }
 

@@ -32,14 +32,14 @@ class ShapeDataset(Protocol):
     def __getitem__(self, i: int) -> dict[str, Any]: ...
 
 
-def open_dataset(root, split: str, handle_type: str) -> ShapeDataset:
-    """The prepared dataset at ``root``, checked to hold ``handle_type`` handles and shapes."""
+def open_dataset(root, split: str, handle_type: str | None) -> ShapeDataset:
+    """The prepared dataset at ``root``, checked to hold shapes and ``handle_type`` handles (None: any)."""
     from shapehandles.data.handle_dataset import HandleDataset
 
     if root is None:
         raise ShapeHandlesError("no dataset given: pass --data DIR (a folder made by 'shapehandles prepare')")
     ds = HandleDataset(root, split)
-    if type_name(ds) != handle_type:
+    if handle_type is not None and type_name(ds) != handle_type:
         raise ShapeHandlesError(
             f"dataset {root} holds {type_name(ds)} handles but the config trains {handle_type} (--handle-type)"
         )

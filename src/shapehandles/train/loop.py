@@ -33,6 +33,7 @@ from shapehandles.train import metrics, precision
 from shapehandles.train.config import TrainConfig
 from shapehandles.train.data import ShapeDataset, ShapeStream, open_dataset, seed_of, type_name
 from shapehandles.train.distributed import DistContext, setup
+from shapehandles.unsupervised_losses import unsupervised_terms
 
 LOSS_CURVE = "loss_curve.png"
 
@@ -73,7 +74,7 @@ class Trainer:
         self.config = config.validate()
         if config.out is None:
             raise ShapeHandlesError("no run folder given: pass -o RUN_DIR")
-        if type_name(dataset) != config.model.handle_type:
+        if config.loss.objective == "supervised" and type_name(dataset) != config.model.handle_type:
             raise ShapeHandlesError(
                 f"dataset holds {type_name(dataset)} handles but the config trains {config.model.handle_type}"
             )
@@ -130,6 +131,11 @@ class Trainer:
         with precision.autocast(self.device, self.autocast_dtype):
             z, params, existence = net(x, mask, noise)
         z = z.float()  # the regulariser and the set losses run in fp32
+        if cfg.loss.objective == "unsupervised":  # the shape's points alone; its handles are ignored
+            gen = torch.Generator(device=self.device).manual_seed(seed_of(cfg.seed, step, self.ctx.rank, 3))
+            return unsupervised_terms(
+                batch["points"], params, existence, self.handle_type, cfg.loss.samples_per_face, cfg.loss.parsimony, gen
+            )
         p, c = losses.reconstruction_terms(
             params, existence, batch["params"], self.handle_type, self.probes, batch["mask"], cfg.loss.similarity,
             backend=cfg.loss.backend,
@@ -140,6 +146,8 @@ class Trainer:
         return terms
 
     def _loss(self, stage: str, terms: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.config.loss.objective == "unsupervised":  # all three terms in every stage (docs/training.md)
+            return sum(terms.values())
         rec = terms["coverage"] if stage == "params" else terms["coverage"] + terms["precision"]
         if "regulariser" in terms:
             rec = rec + self.config.loss.vae_lambda * terms["regulariser"]
@@ -266,7 +274,8 @@ def run(config: TrainConfig, progress: bool = True, resume: bool = False, overwr
     ckpt_io.check_run_folder(config.out, config.data, resume, overwrite)
     ctx = setup(config.device)
     try:
-        dataset = open_dataset(config.data, config.split, config.model.handle_type)
+        supervised = config.loss.objective == "supervised"  # else any prepared dataset: only its points are used
+        dataset = open_dataset(config.data, config.split, config.model.handle_type if supervised else None)
         return Trainer(config, dataset, ctx, resume=resume, progress=progress).fit()
     finally:
         ctx.close()
