@@ -124,6 +124,8 @@ CASES = [
     ("orient: mesh with NaN vertices", ["orient", "{nan_obj}", "-o", "{d}/o2.obj"], ["nan"], "o2.obj"),
     ("fit: mesh without faces", ["fit", "{no_faces_off}", "-o", "{d}/f1.json", "--quiet"], ["nofaces.off"], "f1.json"),
     ("fit: mesh with NaN vertices", ["fit", "{nan_obj}", "-o", "{d}/f2.json", "--quiet"], ["nan"], "f2.json"),
+    ("evaluate-samples: parser checkpoint", ["evaluate-samples", "--checkpoint", "{parser_ckpt}", "--reference", "{data}", "-o", "{d}/es1"], ["parser"], "es1"),
+    ("evaluate-samples: not a prepared dataset", ["evaluate-samples", "--checkpoint", "{vae_ckpt}", "--reference", "{d}", "-o", "{d}/es2"], ["not a prepared dataset"], "es2"),
 ]
 
 
