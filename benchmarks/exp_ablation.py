@@ -7,12 +7,15 @@ of the shape id, and the three presets are trained on the 90% with the same sche
 * ``ablation-joint`` - the similarity, but both branches trained jointly on P + C;
 * ``cuboid-ae``      - the full model: similarity and alternating training.
 
-Each model then reconstructs the held-out 10% (encode, decode) and the reconstructions are
+Each preset is trained under both readings of the coverage (eq. 4): ``paper`` as written and
+``uncovered-cost`` (``--coverage``; docs/training.md, "Coverage readings"), six runs in all
+(``--readings`` picks fewer). Each model then reconstructs the held-out 10% (encode, decode) and the reconstructions are
 scored by the stand-alone evaluator against the ground-truth boxes (IoU against the union of
 the GRASS boxes, Chamfer on the union's surface). The paper trains 5k iterations per stage;
 on a shared 2-core CPU the default here is far shorter, and the table says so.
 
-    .venv/bin/python benchmarks/exp_ablation.py [--iterations 1000] [--test-limit 40] [--work /tmp/shapehandles_ablation]
+    .venv/bin/python benchmarks/exp_ablation.py [--iterations 1000] [--test-limit 40] [--readings paper uncovered-cost]
+        [--work /tmp/shapehandles_ablation]
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from shapehandles.data.sources.base import unit_hash
 from shapehandles.eval.evaluator import evaluate
 from shapehandles.eval.report import build_report, machine, write_report
 from shapehandles.handle_file import HandleSet, load_handles, save_handles
+from shapehandles.loss_kinds import COVERAGES
 
 VARIANTS = (("L2 on parameters", "ablation-l2", 0.192), ("joint training", "ablation-joint", 0.320), ("full model", "cuboid-ae", 0.352))
 PAPER_ITERATIONS = 5000
@@ -98,6 +102,8 @@ def main() -> None:
     ap.add_argument("--limit", type=int, default=None, help="only the first N GRASS chairs (default: all 2214)")
     ap.add_argument("--test-limit", type=int, default=40, help="score only the first N held-out chairs")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--readings", nargs="+", choices=COVERAGES, default=list(COVERAGES),
+                    help="coverage readings to train every preset with (default: both)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/shapehandles_ablation"))
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "ablation.md")
     args = ap.parse_args()
@@ -118,18 +124,21 @@ def main() -> None:
         save_handles(load_handles(f), gt_dir / f.name)
     rows = []
     for label, name, paper in VARIANTS:
-        cfg = preset(name, data=data, out=args.work / "runs" / name, iterations=args.iterations,
-                     batch_size=args.batch_size, seed=args.seed, device="cpu", checkpoint_every=max(args.iterations, 1))
-        t = time.perf_counter()
-        run_dir = run(cfg, progress=True)
-        train_s = time.perf_counter() - t
-        pred_dir = args.work / "pred" / name
-        reconstruct(run_dir, scored, pred_dir)
-        shape_rows, _ = evaluate(pred_dir, gt_dir)
-        rep = build_report(shape_rows, str(pred_dir), str(gt_dir), [])
-        write_report(rep, args.work / f"{name}_report.json")
-        rows.append((label, name, paper, rep["categories"]["all"], train_s, cfg))
-        print(f"{label}: IoU {rep['categories']['all']['iou']:.3f} (train {train_s:.0f} s)", file=sys.stderr)
+        for reading in args.readings:
+            tag = name if reading == "paper" else f"{name}-{reading}"
+            cfg = preset(name, data=data, out=args.work / "runs" / tag, iterations=args.iterations, coverage=reading,
+                         batch_size=args.batch_size, seed=args.seed, device="cpu",
+                         checkpoint_every=max(args.iterations, 1))
+            t = time.perf_counter()
+            run_dir = run(cfg, progress=True)
+            train_s = time.perf_counter() - t
+            pred_dir = args.work / "pred" / tag
+            reconstruct(run_dir, scored, pred_dir)
+            shape_rows, _ = evaluate(pred_dir, gt_dir)
+            rep = build_report(shape_rows, str(pred_dir), str(gt_dir), [])
+            write_report(rep, args.work / f"{tag}_report.json")
+            rows.append((label, name, reading, paper, rep["categories"]["all"], train_s, cfg))
+            print(f"{label} ({reading}): IoU {rep['categories']['all']['iou']:.3f} (train {train_s:.0f} s)", file=sys.stderr)
     total = time.perf_counter() - t0
     cmd = " ".join(["python", "benchmarks/exp_ablation.py", *sys.argv[1:]])
     lines = [
@@ -145,16 +154,19 @@ def main() -> None:
         "stage); every variant gets the same number of updates (the joint run trains 2x iterations in one stage).",
         "Protocol shapehandles v1 (docs/protocol.md): IoU on 100k seeded points in [-1.05, 1.05]^3; Chamfer on 100k",
         "samples of each union's surface (canonical frame, radius 1; CD-L2 squared).",
+        "Coverage: `paper` is eq. 4 as written; `uncovered-cost` adds, per target, the chance that no handle exists",
+        "times the target's largest D (docs/training.md, \"Coverage readings\"). The paper reports one number per variant.",
         "",
-        "| variant | preset | IoU | voxel IoU 32³ | CD-L1 | CD-L2 | F@0.02 | handles | train min | paper IoU (as reported) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| variant | preset | coverage | IoU | voxel IoU 32³ | CD-L1 | CD-L2 | F@0.02 | handles | train min "
+        "| paper IoU (as reported) |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for label, name, paper, s, train_s, cfg in rows:
+    for label, name, reading, paper, s, train_s, cfg in rows:
         lines.append(
-            f"| {label} | `{name}` | {s['iou']:.3f} | {s['voxel_iou']:.3f} | {_cell(s, 'chamfer_l1')} | "
+            f"| {label} | `{name}` | `{reading}` | {s['iou']:.3f} | {s['voxel_iou']:.3f} | {_cell(s, 'chamfer_l1')} | "
             f"{_cell(s, 'chamfer_l2')} | {s['fscore']:.3f} | {s['handles']:.1f} | {train_s / 60:.1f} | {paper:.3f} |"
         )
-    per_update = seconds_per_update(rows[-1][5].out / "metrics.jsonl")
+    per_update = seconds_per_update(rows[-1][-1].out / "metrics.jsonl")
     lines += [
         "",
         f"The full schedule ({PAPER_ITERATIONS} iterations per stage, 2 stages) would take about "

@@ -53,8 +53,8 @@ def test_version_1_config_reads_as_the_nested_one():
     c = ck.config
     assert (c.model.num_handles, c.model.latent_dim, c.optim.batch_size, c.loss.backend) == (4, 16, 4, "fused")
     flat = json.loads(v1_meta()["config"])
-    newer = ("backend", "augment_rotate", "augment_mirror")  # fields added since; augmentation reads as off
-    assert not c.augment_rotate and not c.augment_mirror
+    newer = ("backend", "augment_rotate", "augment_mirror", "coverage")  # fields added since; augmentation reads as off
+    assert not c.augment_rotate and not c.augment_mirror and c.loss.coverage == "paper"
     assert {k: v for k, v in c.flat().items() if k not in newer} == {k: v for k, v in flat.items() if k != "fused_loss"}
     flat.update(fused_loss=False)
     del flat["precision"]  # configs from before mixed precision trained in fp32

@@ -21,3 +21,6 @@ Similarity = Literal["field", "l2"]
 Backend = Literal["auto", "torch", "numba", "fused"]
 BACKENDS: tuple[str, ...] = ("auto", "torch", "numba", "fused")
 DEFAULT_BACKEND: Backend = "auto"
+Coverage = Literal["paper", "uncovered-cost"]
+"""How eq. 4 scores a target that no generated handle covers (docs/training.md, "Coverage readings")."""
+COVERAGES: tuple[str, ...] = ("paper", "uncovered-cost")

@@ -18,7 +18,7 @@ import torch
 from shapehandles.fused import fields, set_losses
 from shapehandles.handles import HandleType
 from shapehandles.kernels.similarity import pairwise_l2, pairwise_sq_dist
-from shapehandles.loss_kinds import BACKENDS, DEFAULT_BACKEND, Backend, Similarity
+from shapehandles.loss_kinds import BACKENDS, COVERAGES, DEFAULT_BACKEND, Backend, Coverage, Similarity
 
 _BIG = 1e6
 
@@ -102,11 +102,24 @@ def coverage_weights(dist: torch.Tensor, existence: torch.Tensor) -> tuple[torch
     return sd, e * before
 
 
-def coverage(dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Tensor | None = None) -> torch.Tensor:
-    """``C(z, S) = sum_s sum_i D(g^s_i, s) e^s_i prod_{j<i}(1 - e^s_j)`` (eq. 4)."""
+def coverage(
+    dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Tensor | None = None, reading: Coverage = "paper"
+) -> torch.Tensor:
+    """``C(z, S) = sum_s sum_i D(g^s_i, s) e^s_i prod_{j<i}(1 - e^s_j)`` (eq. 4).
+
+    ``reading="uncovered-cost"`` adds ``sum_s prod_j (1 - e_j) max_i D(g_i, s)``: the chance
+    that no generated handle exists pays the target's distance to the farthest one (a constant,
+    no gradient), the smallest cost under which a handle's existence never raises ``C``
+    (docs/training.md, "Coverage readings"). With every ``e_j = 1`` the two readings agree.
+    """
+    if reading not in COVERAGES:
+        raise ValueError(f"unknown coverage reading {reading!r}; use one of {', '.join(COVERAGES)}")
     m = _full_mask(dist, target_mask)
     sd, w = coverage_weights(dist, existence)
     per_target = (sd * w).sum(dim=2)
+    if reading == "uncovered-cost":
+        none_exist = torch.prod(1.0 - existence, dim=1, keepdim=True)  # (B, 1): the same for every target
+        per_target = per_target + none_exist * sd[..., -1].detach()
     return (per_target * m).sum(dim=1).mean()
 
 
@@ -119,9 +132,11 @@ def reconstruction_terms(
     target_mask: torch.Tensor | None = None,
     kind: Similarity = "field",
     backend: Backend = DEFAULT_BACKEND,
+    reading: Coverage = "paper",
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Precision and coverage ``(P, C)`` (eq. 3, 4) between generated ``(B, K, D)`` and target
-    ``(B, M, D)`` handle parameters, ``D`` the similarity ``kind``, by ``backend``.
+    ``(B, M, D)`` handle parameters, ``D`` the similarity ``kind``, by ``backend``; ``reading``
+    as in :func:`coverage`.
 
     ``"fused"`` runs the kernels of :mod:`shapehandles.fused.set_losses` (the same values and
     gradients as the tensor functions above up to float32 rounding, several times faster), from
@@ -132,11 +147,11 @@ def reconstruction_terms(
     fused = backend == "fused"
     inputs = (handle_type, pred, existence, target, probes, target_mask)
     if fused and kind == "field" and set_losses.field_applies(*inputs):
-        return set_losses.field_terms(*inputs)
+        return set_losses.field_terms(*inputs, reading=reading)
     dist = pairwise(pred, target, handle_type, probes, kind, backend)
     if fused and set_losses.set_applies(dist, existence, target_mask):
-        return set_losses.set_terms(dist, existence, target_mask)
-    return precision(dist, existence, target_mask), coverage(dist, existence, target_mask)
+        return set_losses.set_terms(dist, existence, target_mask, reading)
+    return precision(dist, existence, target_mask), coverage(dist, existence, target_mask, reading)
 
 
 def reconstruction(dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Tensor | None = None) -> torch.Tensor:

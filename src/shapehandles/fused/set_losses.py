@@ -19,7 +19,9 @@ masks, ties, degenerate rotations and NaN inputs. Unlike the tensor path's
 Coverage sorts the generated handles by ``D`` for each target. With ``S_i = prod_{j<i}(1-e_j)``
 in sorted order, ``C = sum_i d_i e_i S_i``, so ``dC/dd_i = e_i S_i`` and
 ``dC/de_i = S_i (d_i - T_i)`` with the suffix sums ``T_i = d_{i+1} e_{i+1} + (1 - e_{i+1}) T_{i+1}``
-(``T_last = 0``): one pass each way, no division by ``1 - e``.
+(``T_last = 0``): one pass each way, no division by ``1 - e``. The ``"uncovered-cost"`` reading
+adds ``S_{K+1} d_K`` (``d_K`` the largest ``D``, held constant): the same sweeps with
+``T_last = d_K``.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import torch
 from shapehandles.fused.fields import as_numpy, box_row, box_row_grad, sphere_row, sphere_row_grad
 from shapehandles.fused.rotation import rotation_backward, rotations
 from shapehandles.handles import HandleType
+from shapehandles.loss_kinds import COVERAGES, Coverage
 
 # Reassociation lets LLVM vectorise the probe loops; no "no-NaN/no-inf" assumptions, so NaN
 # inputs propagate as they do in the tensor path.
@@ -224,12 +227,13 @@ def _precision(dist, e, mask, scale, arg, ge_p):  # pragma: no cover - compiled
 
 
 @_jit
-def _coverage(dist, e, mask, network, scale, lanes, gd_c, ge_c):  # pragma: no cover - compiled
+def _coverage(dist, e, mask, network, scale, lanes, uncovered, gd_c, ge_c):  # pragma: no cover - compiled
     """``sum_b C_b`` (eq. 4) and ``scale`` times its gradients w.r.t. ``dist`` and ``e``.
 
     Works on lanes ``(b, m)``, one per target, about ``lanes`` at a time (small enough to stay
     in cache): the target's column of ``D`` is sorted by the network (ties by index), then
     swept forward (``S``, weights) and back (``T``, see the module docstring) as one vector.
+    ``uncovered``: the ``"uncovered-cost"`` reading (``S_{K+1}`` times the largest ``D``).
     """
     B, K, M = dist.shape
     zero, one = dist.dtype.type(0.0), dist.dtype.type(1.0)
@@ -269,12 +273,19 @@ def _coverage(dist, e, mask, network, scale, lanes, gd_c, ge_c):  # pragma: no c
         for lane in range(n):
             s[lane] = one
             t[lane] = zero
+        if uncovered:
+            for bb in range(nb):
+                for m in range(M):
+                    if mask[b0 + bb, m]:
+                        t[bb * M + m] = key[K - 1, bb * M + m]
         for i in range(K):  # forward: S_i = prod_{j<i} (1 - e_j), C = sum_i d_i e_i S_i
             di, ei, si = key[i], es[i], acc[i]
             for lane in range(n):
                 si[lane] = s[lane]
                 total += di[lane] * ei[lane] * s[lane]
                 s[lane] *= one - ei[lane]
+        for lane in range(n):  # the uncovered cost (t is 0 unless the reading asks for it)
+            total += s[lane] * t[lane]
         for i in range(K - 1, -1, -1):  # backward: dC/de_i = S_i (d_i - T_i)
             di, ei, si = key[i], es[i], acc[i]
             for lane in range(n):
@@ -322,13 +333,13 @@ def _network(n: int) -> np.ndarray:
 class _Terms:
     """The set-loss part shared by both functions: forward values, then gradients on demand."""
 
-    def __init__(self, dist: np.ndarray, e: np.ndarray, mask: np.ndarray):
+    def __init__(self, dist: np.ndarray, e: np.ndarray, mask: np.ndarray, uncovered: bool):
         B, K, _ = dist.shape
         self.scale = scale = 1.0 / B
         self.e, self.arg = e, np.empty((B, K), np.int64)
         self.ge_p, self.ge_c, self.gd_c = np.empty_like(e), np.empty_like(e), np.empty_like(dist)
         p = _precision(dist, e, mask, scale, self.arg, self.ge_p)
-        c = _coverage(dist, e, mask, _network(K), scale, _LANES, self.gd_c, self.ge_c)
+        c = _coverage(dist, e, mask, _network(K), scale, _LANES, uncovered, self.gd_c, self.ge_c)
         dtype = torch.from_numpy(dist[:0, 0, 0]).dtype
         self.values = torch.tensor(p * scale, dtype=dtype), torch.tensor(c * scale, dtype=dtype)
 
@@ -341,18 +352,18 @@ class _Terms:
 
 class _SetTerms(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, dist, e, mask):
-        ctx.terms = _Terms(as_numpy(dist), as_numpy(e), as_numpy(mask))
+    def forward(ctx, dist, e, mask, uncovered):
+        ctx.terms = _Terms(as_numpy(dist), as_numpy(e), as_numpy(mask), uncovered)
         return ctx.terms.values
 
     @staticmethod
     def backward(ctx, gp, gc):
         gd, ge = ctx.terms.grads(gp, gc)
-        return torch.from_numpy(gd), torch.from_numpy(ge), None
+        return torch.from_numpy(gd), torch.from_numpy(ge), None, None
 
 
 @numba.njit(cache=True)
-def _field_forward(a, t, e, mask, probes_t, box, network, scale, lanes):  # pragma: no cover - compiled
+def _field_forward(a, t, e, mask, probes_t, box, network, scale, lanes, uncovered):  # pragma: no cover - compiled
     """Everything up to the loss values in one compiled call (no Python between the passes).
 
     ``a (B, K, D)``, ``t (B, M, D)``, ``probes_t (3, P)``; ``box`` picks the box field, else the
@@ -379,7 +390,7 @@ def _field_forward(a, t, e, mask, probes_t, box, network, scale, lanes):  # prag
     arg = np.empty((B, K), np.int64)
     ge_p, ge_c, gd_c = np.empty_like(e), np.empty_like(e), np.empty_like(dist)
     p = _precision(dist, e, mask, scale, arg, ge_p)
-    c = _coverage(dist, e, mask, network, scale, lanes, gd_c, ge_c)
+    c = _coverage(dist, e, mask, network, scale, lanes, uncovered, gd_c, ge_c)
     return p * scale, c * scale, (R, ea, eb, arg, ge_p, ge_c, gd_c)
 
 
@@ -403,12 +414,12 @@ def _field_backward(gp, gc, scale, a, e, probes_t, box, want_pred, saved):  # pr
 
 class _FieldTerms(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, pred, e, target, mask, probes, field):
+    def forward(ctx, pred, e, target, mask, probes, field, uncovered):
         a, e_np, probes_t = as_numpy(pred), as_numpy(e), np.ascontiguousarray(as_numpy(probes).T)
         box = field == "box"
         B, K = a.shape[0], a.shape[1]
         t, m = as_numpy(target), as_numpy(mask)
-        p, c, saved = _field_forward(a, t, e_np, m, probes_t, box, _network(K), 1.0 / B, _LANES)
+        p, c, saved = _field_forward(a, t, e_np, m, probes_t, box, _network(K), 1.0 / B, _LANES, uncovered)
         ctx.inputs = (1.0 / B, a, e_np, probes_t, box, saved)
         dtype = pred.dtype
         return torch.tensor(p, dtype=dtype), torch.tensor(c, dtype=dtype)
@@ -418,7 +429,7 @@ class _FieldTerms(torch.autograd.Function):
         scale, a, e_np, probes_t, box, saved = ctx.inputs
         want = bool(ctx.needs_input_grad[0])
         gpred, ge = _field_backward(float(gp), float(gc), scale, a, e_np, probes_t, box, want, saved)
-        return (torch.from_numpy(gpred) if want else None), torch.from_numpy(ge), None, None, None, None
+        return (torch.from_numpy(gpred) if want else None), torch.from_numpy(ge), None, None, None, None, None
 
 
 @functools.lru_cache(maxsize=16)
@@ -428,6 +439,13 @@ def _all_real(B: int, M: int) -> torch.Tensor:
 
 def _mask(target_mask: torch.Tensor | None, B: int, M: int) -> torch.Tensor:
     return _all_real(B, M) if target_mask is None else target_mask.to(torch.bool)
+
+
+def _uncovered(reading: Coverage) -> bool:
+    """Whether ``reading`` is ``"uncovered-cost"`` (ValueError for an unknown one)."""
+    if reading not in COVERAGES:
+        raise ValueError(f"unknown coverage reading {reading!r}; use one of {', '.join(COVERAGES)}")
+    return reading == "uncovered-cost"
 
 
 def _cpu(*ts: torch.Tensor | None) -> bool:
@@ -475,15 +493,19 @@ def field_applies(handle_type: HandleType, pred: torch.Tensor, existence: torch.
 
 
 def set_terms(
-    dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Tensor | None = None
+    dist: torch.Tensor, existence: torch.Tensor, target_mask: torch.Tensor | None = None, reading: Coverage = "paper"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(P, C)`` (eq. 3, 4) from ``dist (B, K, M)``, averaged over the batch; see :func:`set_applies`."""
-    return _SetTerms.apply(dist, existence, _mask(target_mask, dist.shape[0], dist.shape[2]))
+    """``(P, C)`` (eq. 3, 4; ``reading`` as in :func:`shapehandles.losses.coverage`) from
+    ``dist (B, K, M)``, averaged over the batch; see :func:`set_applies`."""
+    return _SetTerms.apply(dist, existence, _mask(target_mask, dist.shape[0], dist.shape[2]), _uncovered(reading))
 
 
 def field_terms(handle_type: HandleType, pred: torch.Tensor, existence: torch.Tensor, target: torch.Tensor,
-                probes: torch.Tensor, target_mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                probes: torch.Tensor, target_mask: torch.Tensor | None = None,
+                reading: Coverage = "paper") -> tuple[torch.Tensor, torch.Tensor]:
     """``(P, C)`` with ``D`` the distance-field similarity (eq. 2) between generated handles
-    ``pred (B, K, D)`` and targets ``(B, M, D)``, averaged over the batch; see :func:`field_applies`."""
+    ``pred (B, K, D)`` and targets ``(B, M, D)``, averaged over the batch; ``reading`` as in
+    :func:`shapehandles.losses.coverage`; see :func:`field_applies`."""
     mask = _mask(target_mask, target.shape[0], target.shape[1])
-    return _FieldTerms.apply(pred, existence, target, mask, probes.to(pred.dtype), handle_type.fused_field)
+    return _FieldTerms.apply(pred, existence, target, mask, probes.to(pred.dtype), handle_type.fused_field,
+                             _uncovered(reading))

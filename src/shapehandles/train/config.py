@@ -23,7 +23,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from shapehandles.errors import ShapeHandlesError
-from shapehandles.loss_kinds import BACKENDS, DEFAULT_BACKEND, Backend, Similarity
+from shapehandles.loss_kinds import BACKENDS, COVERAGES, DEFAULT_BACKEND, Backend, Coverage, Similarity
 from shapehandles.models.config import ModelConfig
 
 Precision = Literal["auto", "bf16", "fp32"]  # see shapehandles.train.precision
@@ -52,6 +52,10 @@ class LossConfig:
     """What computes the set losses (shapehandles.loss_kinds): auto (numba on the CPU, torch
     elsewhere), torch, numba, or fused (the whole loss in numba on the CPU; trains measurably
     differently, docs/training.md)."""
+    coverage: Coverage = "paper"
+    """paper: eq. 4 as written (an uncovered target costs nothing, so joint training can switch
+    every handle off); uncovered-cost: the chance that no handle exists pays the target's largest
+    D (docs/training.md, "Coverage readings")."""
     vae_lambda: float = 0.1
     vae_c: float = 0.01
 
@@ -101,6 +105,8 @@ class TrainConfig:
         self.model.validate()
         if self.loss.backend not in BACKENDS:
             raise ShapeHandlesError(f"unknown --backend {self.loss.backend!r}; use one of {', '.join(BACKENDS)}")
+        if self.loss.coverage not in COVERAGES:
+            raise ShapeHandlesError(f"unknown --coverage {self.loss.coverage!r}; use one of {', '.join(COVERAGES)}")
         self._validate_objective()
         for name, value in (("iterations", self.optim.iterations), ("probes_per_axis", self.loss.probes_per_axis),
                             ("checkpoint_every", self.checkpoint_every), ("log_every", self.log_every)):

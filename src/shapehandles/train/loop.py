@@ -138,7 +138,7 @@ class Trainer:
             )
         p, c = losses.reconstruction_terms(
             params, existence, batch["params"], self.handle_type, self.probes, batch["mask"], cfg.loss.similarity,
-            backend=cfg.loss.backend,
+            backend=cfg.loss.backend, reading=cfg.loss.coverage,
         )
         terms = {"coverage": c, "precision": p}
         if cfg.model.kind == "vae":
