@@ -142,7 +142,7 @@ def test_parse_command_refuses_too_few_points(runs, tmp_path):
     src = tmp_path / "few.npy"
     np.save(src, np.random.default_rng(0).random((10, 3)))
     with pytest.raises(ShapeHandlesError, match="too few points"):
-        main(src, runs["cuboid-parse"], tmp_path / "o.json")
+        main(src, checkpoint=runs["cuboid-parse"], out=tmp_path / "o.json")
     assert not (tmp_path / "o.json").exists()
 
 

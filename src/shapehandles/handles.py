@@ -6,7 +6,8 @@ and inside test, a triangle mesh (for export, rendering and surface sampling) an
 validator for parameters read from files. Optional parts: how its parameters move under
 ``x -> a R x + b`` (augmentation, re-framing), axis-aligned bounds and cheap pre-tests (fast
 occupancy), its meshes' bounds and volume without meshes (``info``), the editor's layout
-(:mod:`shapehandles.edit_layout`) and its numba field. Callers ask the type, never its name;
+(:mod:`shapehandles.edit_layout`), its numba field and its free variables (direct
+optimisation: ``fit``, ``parse --refine``). Callers ask the type, never its name;
 a type without an optional part gets a slower path or one clear error. Register a new one
 with :func:`register`.
 
@@ -67,6 +68,10 @@ class HandleType:
     screen: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
     fast_inside: TensorFn | None = None  # ``inside`` for (P, 3), (D,) without gradients, faster, equal
     editor: EditLayout | None = None  # how the editor edits it; none: not editable
+    # (K, D) valid params <-> (K, D) unconstrained variables, for direct optimisation (``fit``,
+    # ``parse --refine``); none: the type cannot be optimised directly
+    to_free: Callable[["torch.Tensor"], "torch.Tensor"] | None = None
+    from_free: Callable[["torch.Tensor"], "torch.Tensor"] | None = None
 
     def sample_surface(self, params: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
         """``n`` area-weighted points on the surface of one handle ``(D,)``, seeded."""
@@ -132,6 +137,32 @@ def _like(x, ref):
     from shapehandles.kernels.xp import torch
 
     return torch.as_tensor(x, dtype=ref.dtype, device=ref.device)
+
+
+MIN_FREE_SIZE = 1e-3  # sizes and radii are optimised as logs, from at least this
+FREE_E = (0.1, 1.9)  # a superquadric's optimised exponents stay inside this range
+
+
+def free_map(logs: slice, exponents: slice | None = None):
+    """The ``to_free`` / ``from_free`` fields of a type: the sizes at ``logs`` as logs (always
+    positive), the exponents at ``exponents`` through a logistic onto :data:`FREE_E`; the rest as is."""
+    lo, hi = FREE_E
+
+    def to_free(params):
+        x = params.clone()
+        x[:, logs] = params[:, logs].clamp_min(MIN_FREE_SIZE).log()
+        if exponents is not None:
+            x[:, exponents] = ((params[:, exponents] - lo) / (hi - lo)).clamp(1e-3, 1 - 1e-3).logit()
+        return x
+
+    def from_free(x):
+        params = x.clone()
+        params[:, logs] = x[:, logs].exp()
+        if exponents is not None:
+            params[:, exponents] = lo + (hi - lo) * x[:, exponents].sigmoid()
+        return params
+
+    return {"to_free": to_free, "from_free": from_free}
 
 
 def mesh_volume(v: np.ndarray, f: np.ndarray) -> float:
@@ -216,6 +247,7 @@ CUBOID = register(
         bounds=_cuboid_bounds,
         measure=_cuboid_measure,
         editor=BoxEdit(),
+        **free_map(slice(3, 6)),
     )
 )
 
@@ -347,6 +379,7 @@ SPHERE_TRIANGLE = register(
         screen=_sphere_triangle_screen,
         fast_inside=_st.inside_fast,
         editor=SpheresEdit(radii=0, centres=3, count=3),
+        **free_map(slice(0, 3)),
     )
 )
 
@@ -417,5 +450,6 @@ SUPERQUADRIC = register(
         transform=_BOX_TRANSFORM,
         bounds=_cuboid_bounds,
         editor=BoxEdit((Scalar("shape e1 (along z)", 12, 0.1, 2.0), Scalar("shape e2 (in xy)", 13, 0.1, 2.0))),
+        **free_map(slice(3, 6), slice(12, 14)),
     )
 )

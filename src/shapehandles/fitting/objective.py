@@ -1,9 +1,9 @@
-"""The differentiable objective of the joint refinement, and the free variables it is written in.
+"""The differentiable objective of the joint refinement.
 
-Free variables per primitive: centre, log half-extents (always positive), the 6D rotation, and for
-superquadrics ``t`` with ``e = 0.1 + 1.8 sigmoid(t)`` (always inside ``(0, 2]``). The union's
-signed distance is the minimum of the primitives' (the handle type's ``signed_distance``: exact
-for boxes, radial for superquadrics). The objective is
+It is written in the handle type's free variables (``HandleType.to_free``: centre, log
+half-extents, the 6D rotation, and for superquadrics ``t`` with ``e = 0.1 + 1.8 sigmoid(t)``,
+always inside ``(0, 2]``). The union's signed distance is the minimum of the primitives' (the
+handle type's ``signed_distance``: exact for boxes, radial for superquadrics). The objective is
 
 * occupancy agreement: binary cross-entropy between the soft inside ``sigmoid(-d / tau)`` of the
   union and the mesh's occupancy at labelled points (``tau`` anneals, so the boundary sharpens);
@@ -20,25 +20,6 @@ import torch
 import torch.nn.functional as F
 
 from shapehandles.handles import HandleType
-
-MIN_E, MAX_E = 0.1, 1.9
-_MIN_HALF = 1e-3
-
-
-def to_free(params: torch.Tensor, kind: str) -> torch.Tensor:
-    """Valid ``(K, D)`` parameters -> free variables ``(K, D)``."""
-    parts = [params[:, 0:3], params[:, 3:6].clamp_min(_MIN_HALF).log(), params[:, 6:12]]
-    if kind == "superquadric":
-        parts.append(torch.logit(((params[:, 12:14] - MIN_E) / (MAX_E - MIN_E)).clamp(1e-3, 1 - 1e-3)))
-    return torch.cat(parts, dim=1)
-
-
-def from_free(x: torch.Tensor, kind: str) -> torch.Tensor:
-    """Free variables ``(K, D)`` -> valid parameters ``(K, D)``."""
-    parts = [x[:, 0:3], x[:, 3:6].exp(), x[:, 6:12]]
-    if kind == "superquadric":
-        parts.append(MIN_E + (MAX_E - MIN_E) * torch.sigmoid(x[:, 12:14]))
-    return torch.cat(parts, dim=1)
 
 
 def union_distance(ht: HandleType, params: torch.Tensor, points: torch.Tensor) -> torch.Tensor:

@@ -14,11 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from shapehandles.fitting.objective import from_free, objective, to_free
+from shapehandles.errors import ShapeHandlesError
+from shapehandles.fitting.objective import objective
 from shapehandles.fitting.targets import Targets
-from shapehandles.handles import get_handle_type
+from shapehandles.handles import HandleType, get_handle_type
 
 Progress = Callable[[Iterable[int]], Iterable[int]]
+StepLoss = Callable[[torch.Tensor, int], torch.Tensor]  # (params (K, D), step) -> scalar
 
 
 @dataclass(frozen=True)
@@ -36,33 +38,41 @@ class RefineConfig:
 
 def refine(params: np.ndarray, kind: str, targets: Targets, config: RefineConfig, progress: Progress = iter) -> np.ndarray:
     """Parameters ``(K, D)`` after ``config.steps`` joint Adam steps (float32, canonical frame)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # small tensors: a second intra-op thread only adds synchronisation
-    try:
-        return _refine(params, kind, targets, config, progress)
-    finally:
-        torch.set_num_threads(threads)
-
-
-def _refine(params: np.ndarray, kind: str, targets: Targets, config: RefineConfig, progress: Progress) -> np.ndarray:
-    ht = get_handle_type(kind)
     gen = torch.Generator().manual_seed(config.seed)
     points = torch.as_tensor(targets.points, dtype=torch.float32)
     inside = torch.as_tensor(targets.inside, dtype=torch.float32)
     surface = torch.as_tensor(targets.surface, dtype=torch.float32)
-    x = to_free(torch.as_tensor(params, dtype=torch.float32), kind).requires_grad_(True)
-    opt = torch.optim.Adam([x], lr=config.lr)
+    ht = get_handle_type(kind)
     n_surf = max(1, config.batch // 3)
-    for i in progress(range(config.steps)):
+
+    def loss(p: torch.Tensor, i: int) -> torch.Tensor:
         tau = config.tau_start * (config.tau_end / config.tau_start) ** (i / max(1, config.steps - 1))
         sel = torch.randint(len(points), (config.batch,), generator=gen)
         ssel = torch.randint(len(surface), (n_surf,), generator=gen)
-        loss = objective(ht, from_free(x, kind), points[sel], inside[sel], surface[ssel], tau, config.surface_weight)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    with torch.no_grad():
-        return from_free(x, kind).double().numpy()
+        return objective(ht, p, points[sel], inside[sel], surface[ssel], tau, config.surface_weight)
+
+    return adam_steps(params, ht, loss, config.steps, config.lr, progress)
+
+
+def adam_steps(params: np.ndarray, ht: HandleType, loss: StepLoss, steps: int, lr: float, progress: Progress = iter) -> np.ndarray:
+    """``params (K, D)`` after ``steps`` Adam steps on ``loss``, in the type's free variables
+    (``HandleType.to_free``), so that every step's parameters are valid; float32, returned as float64."""
+    if ht.to_free is None or ht.from_free is None:
+        raise ShapeHandlesError(f"{ht.name} handles cannot be optimised directly (the type has no free variables)")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small tensors: a second intra-op thread only adds synchronisation
+    try:
+        x = ht.to_free(torch.as_tensor(params, dtype=torch.float32)).requires_grad_(True)
+        opt = torch.optim.Adam([x], lr=lr)
+        for i in progress(range(steps)):
+            value = loss(ht.from_free(x), i)
+            opt.zero_grad()
+            value.backward()
+            opt.step()
+        with torch.no_grad():
+            return ht.from_free(x).double().numpy()
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -4,13 +4,16 @@ Meshes (.obj .off .stl .glb .gltf, and .ply with faces) are sampled on their sur
 clouds are read from .npy, .xyz / .txt (whitespace columns) or a .ply without faces. A point
 array has one row per point and at least 3 columns: the first three are x y z, any further
 ones (normals, colours) are ignored, whatever the format. The handles come back in the
-input's coordinates through the file's frame.
+input's coordinates through the file's frame. Without ``--checkpoint`` a shipped model parses
+(``--category`` / ``--handles`` choose it; ``shapehandles models`` lists them). ``--refine`` then
+fits the parsed handles to the input's own points (``shapehandles.apps.refine``; never worse on
+its objective, which the file's ``meta.refine`` reports).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -19,36 +22,81 @@ from shapehandles.up_axis import UpAxis
 
 def main(
     source: tyro.conf.Positional[Path],
-    checkpoint: Path,
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))],
+    checkpoint: Path | None = None,
+    category: str | None = None,
+    handles: Literal["cuboid", "sphere_mesh"] | None = None,
     seed: int = 0,
     num_samples: int = 10000,
     up: UpAxis = "y",
+    refine: bool = False,
+    steps: int = 100,
 ) -> None:
-    """Parse ``source`` with ``checkpoint`` and write the handles to ``out``.
+    """Parse ``source`` with ``checkpoint`` (or a shipped model) and write the handles to ``out``.
 
     Args:
         source: a mesh or a point-cloud file.
-        checkpoint: a parser checkpoint (``RUN/checkpoint.safetensors`` or the run folder).
         out: the handle file to write (.json).
+        checkpoint: a parser checkpoint (``RUN/checkpoint.safetensors`` or the run folder); none: a shipped model.
+        category: the shipped model's category (chair, airplane, ...; ``shapehandles models`` lists them).
+        handles: the shipped model's handles, or the handles the checkpoint must give.
         seed: seeds the surface sampling and the resampling to the model's point count.
         num_samples: surface points drawn from a mesh.
         up: SOURCE's axis that points up, turned to +Y (z for Z-up CAD / Blender / TOSCA; write negative ones as --up=-z).
+        refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
+        steps: the refinement's Adam steps.
     """
     from shapehandles.cli.guards import output_file
-    from shapehandles.data.meshes import up_rotation
+    from shapehandles.data.meshes import normalise, up_rotation
     from shapehandles.errors import ShapeHandlesError
     from shapehandles.handle_file import save_handles
-    from shapehandles.inference import MIN_POINTS, load_checkpoint, read_points
+    from shapehandles.inference import MIN_POINTS, read_points
 
     output_file(out, (".json",), inputs=(source, checkpoint))
-    model = load_checkpoint(checkpoint)
+    if steps < 1:
+        raise ShapeHandlesError(f"--steps must be at least 1, got {steps}")
+    model, name = _model(checkpoint, category, handles)
     points = read_points(source, num_samples=num_samples, seed=seed)
     if len(points) < MIN_POINTS:
         raise ShapeHandlesError(f"{source}: too few points to parse ({len(points)}, need at least {MIN_POINTS})")
     q = up_rotation(up, points)  # the model sees +Y up; the frame maps back to SOURCE's own axes
-    hs = model.parse_points(points if up == "y" else points @ q.T, seed=seed)
-    hs.frame = hs.frame.then(q.T)
+    canonical, frame = normalise(points if up == "y" else points @ q.T)
+    hs = model.parse_points(canonical, seed=seed, normalize=False)
+    note = ""
+    if refine:
+        from shapehandles.apps.refine import RefineSettings, refine_handles
+
+        hs, summary = refine_handles(hs, canonical, RefineSettings(steps=steps, seed=seed))
+        hs.meta["refine"] = summary
+        before, after = summary["objective_before"], summary["objective_after"]
+        note = "; nothing to refine" if before is None else (
+            f"; refined: objective {before:.4f} -> {after:.4f}, {len(summary['pruned'])} pruned")
+    hs.frame = frame.then(q.T)
     hs.meta["source"] = str(source)
+    if name:
+        hs.meta["model"] = name
     save_handles(hs, out)
-    print(f"{out}: {hs.num_existing} of {len(hs)} handles exist")
+    print(f"{out}: {hs.num_existing} of {len(hs)} handles exist{note}")
+
+
+def _model(checkpoint: Path | None, category: str | None, handles: str | None):
+    """The parser to use and its shipped name ('' for a checkpoint), or one clear line."""
+    from shapehandles.errors import ShapeHandlesError
+    from shapehandles.inference import load_checkpoint
+    from shapehandles.pretrained import HANDLES, describe, select, shipped
+
+    if checkpoint is not None and category is not None:
+        raise ShapeHandlesError(f"give --checkpoint or --category, not both (shipped models: {describe(shipped())})")
+    chosen = select(category, handles) if checkpoint is None else None
+    model = load_checkpoint(checkpoint if chosen is None else chosen.weights)
+    if chosen is not None:
+        c, card = model.config, chosen.card
+        if (c.kind, c.handle_type, c.num_handles, c.num_points) != (
+            "parser", card["handle_type"], card["num_handles"], card["num_points"]
+        ):
+            raise ShapeHandlesError(f"{chosen.folder}: its weights do not match its model card (a {c.handle_type} "
+                                    f"{c.kind}, N = {c.num_handles}, {c.num_points} points)")
+        return model, chosen.name
+    if handles is not None and model.handle_type.name != HANDLES[handles]:
+        raise ShapeHandlesError(f"{checkpoint}: a {model.handle_type.name} parser, not --handles {handles}")
+    return model, ""

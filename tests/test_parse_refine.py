@@ -1,0 +1,95 @@
+"""``parse --refine``: the parsed handles fitted to the input's own points, never worse than the parse."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _train_fixtures import TINY, make_dataset
+from conftest import assert_clean_failure, run_cli
+
+from shapehandles.apps.refine import Objective, RefineSettings, refine_handles
+from shapehandles.data.meshes import normalise
+from shapehandles.data.procedural import generate
+from shapehandles.handles import get_handle_type
+
+SPHERES = [[[0.1, 0.1, 0.1, -0.5, 0, 0, 0.5, 0, 0, 0, 0.5, 0]], [[0.2, 0.1, 0.1, 0, 0, 0, 0.6, 0.1, 0, 0.3, 0.4, 0]]]
+
+
+@pytest.fixture(scope="module")
+def parsers(tmp_path_factory) -> dict[str, Path]:
+    """Barely trained parsers (3 iterations), so their parses are rough and leave room to refine."""
+    from shapehandles.apps.latent import torch_threads
+    from shapehandles.train import preset, run
+
+    d = tmp_path_factory.mktemp("refine")
+    tiny = {**TINY, "iterations": 3, "checkpoint_every": 3}
+    with torch_threads():
+        return {
+            "cuboid": run(preset("cuboid-parse", data=make_dataset(d / "c"), out=d / "pc", **tiny), progress=False),
+            "sphere_triangle": run(preset("spheremesh-parse", out=d / "ps", **tiny,
+                                          data=make_dataset(d / "s", shapes=SPHERES, handle_type="sphere_triangle")),
+                                   progress=False),
+        }
+
+
+def canonical_points(category: str, seed: int) -> np.ndarray:
+    from shapehandles.data.meshes import sample_surface
+
+    s = generate(category, seed)
+    return normalise(sample_surface(s.vertices, s.faces, 4000, seed))[0]
+
+
+@pytest.mark.parametrize("kind", ["cuboid", "sphere_triangle"])
+def test_refine_never_ends_worse_and_reports_its_objective_honestly(parsers, kind):
+    from shapehandles.inference import load_checkpoint
+
+    model = load_checkpoint(parsers[kind])
+    for category, seed in (("chair", 1), ("airplane", 2), ("animal", 3)):
+        pts = canonical_points(category, seed)
+        hs = model.parse_points(pts, normalize=False)
+        out, s = refine_handles(hs, pts, RefineSettings(steps=30))
+        assert s["objective_after"] <= s["objective_before"], (category, s)
+        objective = Objective(get_handle_type(kind), _subset(pts), 64, 0)
+        assert objective(out.params[out.existence > 0.5]) == pytest.approx(s["objective_after"], rel=1e-6)
+        assert objective(hs.params[hs.existence > 0.5]) == pytest.approx(s["objective_before"], rel=1e-6)
+        kept = np.flatnonzero(hs.existence > 0.5)
+        assert set(s["pruned"]) <= set(kept.tolist())  # only parsed handles go, and each is named
+        assert (out.existence > 0.5).sum() == len(kept) - len(s["pruned"]) >= 1
+        lo, hi = get_handle_type(kind).boxes(out.params[out.existence > 0.5]).transpose(1, 0, 2)
+        assert lo.min() > -2 and hi.max() < 2  # no handle explodes
+
+
+def _subset(pts: np.ndarray) -> np.ndarray:
+    """The points refine_handles keeps (its default 2048, seed 0)."""
+    n = RefineSettings().points
+    return pts[np.random.default_rng(0).choice(len(pts), n, replace=False)] if len(pts) > n else pts
+
+
+def test_a_refinement_that_would_be_worse_keeps_the_parse(parsers):
+    from shapehandles.inference import load_checkpoint
+
+    pts = canonical_points("chair", 4)
+    hs = load_checkpoint(parsers["cuboid"]).parse_points(pts, normalize=False)
+    out, s = refine_handles(hs, pts, RefineSettings(steps=15, lr=3.0))  # steps far too large: it diverges
+    assert s["objective_after"] == s["objective_before"] and s["pruned"] == []
+    assert np.array_equal(out.params, hs.params) and np.array_equal(out.existence, hs.existence)
+
+
+def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(parsers, tmp_path):
+    import trimesh
+
+    s = generate("table", 5)
+    mesh = tmp_path / "table.obj"
+    trimesh.Trimesh(s.vertices, s.faces, process=False).export(mesh)
+    out = tmp_path / "refined.json"
+    proc = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], "--refine", "--steps", "20", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    meta = json.loads(out.read_text())["meta"]["refine"]
+    assert meta["steps"] == 20 and meta["objective_after"] <= meta["objective_before"]
+    assert "refined: objective" in proc.stdout
+    bad = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], "--refine", "--steps", "0", "-o", tmp_path / "x.json")
+    assert_clean_failure(bad, "--steps must be at least 1")
+    assert bad.returncode == 2 and not (tmp_path / "x.json").exists()
