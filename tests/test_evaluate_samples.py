@@ -20,7 +20,8 @@ KEYS = {"mmd_cd", "cov_cd", "nna_cd", "n_samples", "n_reference", "empty_samples
 @pytest.fixture(scope="module")
 def files(tmp_path_factory) -> dict[str, Path]:
     """A procedural dataset (real ``prepare``), a tiny VAE, parser and auto-encoder trained on it,
-    a sphere-mesh dataset and a dataset whose test split holds one shape."""
+    a sphere-mesh dataset, a dataset whose test split holds one shape and one with a shape
+    without handles."""
     from shapehandles.apps.latent import torch_threads
     from shapehandles.train import preset, run
 
@@ -39,6 +40,11 @@ def files(tmp_path_factory) -> dict[str, Path]:
     hs = load_handles(first)
     hs.meta["split"] = "test"
     save_handles(hs, first)
+    f["bare"] = make_dataset(d / "bare", shapes=SHAPES)
+    bare = f["bare"] / "shapes" / "toy01.json"
+    hs = load_handles(bare)
+    hs.existence[:] = 0.0
+    save_handles(hs, bare)
     (d / "not_data").mkdir()
     return f
 
@@ -100,6 +106,7 @@ CASES = [
     ("missing dataset", ["--reference", "{d}/nowhere"], ["nowhere"]),
     ("dataset of another handle type", ["--reference", "{spheres}"], ["sphere_triangle", "cuboid"]),
     ("split with one shape", ["--reference", "{one_test}"], ["at least 2"]),
+    ("reference without a surface", ["--reference", "{bare}", "--split", "train"], ["toy01", "no surface"]),
     ("unknown split", ["--split", "holdout"], ["holdout"]),
     ("-n 0", ["-n", "0"], ["-n"]),
     ("--points 0", ["--points", "0"], ["--points"]),

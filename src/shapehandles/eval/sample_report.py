@@ -42,11 +42,11 @@ class SampleEvaluation:
     prior_eigenvalues: np.ndarray
 
 
-def progress(items: Iterable, desc: str, total: int | None = None) -> Iterable:
+def progress(items: Iterable, desc: str) -> Iterable:
     """``items`` with a tqdm bar on stderr, shown only on a terminal."""
     from tqdm import tqdm
 
-    return tqdm(items, desc=desc, total=total, file=sys.stderr, leave=False, disable=None)
+    return tqdm(items, desc=desc, file=sys.stderr, leave=False, disable=None)
 
 
 def split_sets(root: str | Path, split: str, handle_type: str) -> list[HandleSet]:
@@ -64,25 +64,15 @@ def _surface_seed(seed: int, side: int, k: int) -> int:
     return int(np.random.SeedSequence([seed, side, k]).generate_state(1)[0])
 
 
-def sample_clouds(sets: Sequence[HandleSet], points: int, seed: int) -> list[np.ndarray]:
-    """Surface samples of generated sets; ``(0, 3)`` for a set with no surface (its handles all
-    missing or degenerate)."""
+def surface_clouds(sets: Sequence[HandleSet], points: int, seed: int, side: int, desc: str) -> list[np.ndarray]:
+    """``points`` surface samples of each set (seeded by ``(seed, side, index)``); ``(0, 3)`` for a
+    set with no surface (no existing handle, or only degenerate ones)."""
     out = []
-    for k, hs in enumerate(progress(sets, "sample surfaces")):
+    for k, hs in enumerate(progress(sets, desc)):
         try:
-            out.append(sample_handles_surface(hs, points, _surface_seed(seed, 0, k)))
+            out.append(sample_handles_surface(hs, points, _surface_seed(seed, side, k)))
         except ShapeHandlesError:  # no area: as empty as a set without handles
             out.append(np.zeros((0, 3)))
-    return out
-
-
-def reference_clouds(sets: Sequence[HandleSet], points: int, seed: int) -> list[np.ndarray]:
-    """Surface samples of the reference sets; a reference without a surface is an error of the dataset."""
-    out = []
-    for k, hs in enumerate(progress(sets, "reference surfaces")):
-        if hs.num_existing == 0:
-            raise ShapeHandlesError(f"reference shape {hs.meta.get('id', k)} has no existing handle")
-        out.append(sample_handles_surface(hs, points, _surface_seed(seed, 1, k)))
     return out
 
 
@@ -109,7 +99,11 @@ def evaluate(model: Any, reference: str | Path, n: int | None, split: str, point
         raise ShapeHandlesError(f"{reference}: the code spectrum needs at least 2 shapes in split 'train', "
                                 f"found {len(train)}")
     samples = sample(model, len(refs) if n is None else n, seed=seed)
-    clouds = sample_clouds(samples, points, seed) + reference_clouds(refs, points, seed)
+    ref_clouds = surface_clouds(refs, points, seed, 1, "reference surfaces")
+    bare = [r.meta["id"] for r, c in zip(refs, ref_clouds) if len(c) == 0]
+    if bare:
+        raise ShapeHandlesError(f"{reference}: reference shape {bare[0]} has no surface (no existing, non-degenerate handle)")
+    clouds = surface_clouds(samples, points, seed, 0, "sample surfaces") + ref_clouds
     pairs = len(clouds) * (len(clouds) - 1) // 2
     d = sm.chamfer_matrix(clouds, progress=lambda it: progress(it, f"Chamfer distances ({pairs} pairs)"))
     s = len(samples)
