@@ -93,7 +93,7 @@ def reference_terms(points, params, existence, name, per_face, beta, seed):
         a.append(torch.stack(per_point).mean())
         prim = [e[k] * (surface.face_weights(pk[3:6], per_face) * torch.cdist(surface.SAMPLERS[name](pk, u), x)
                         .min(dim=-1).values.square()).sum() for k, pk in enumerate(p)]
-        b.append(torch.stack(prim).sum())
+        b.append(torch.stack(prim).mean())
         c.append((1 - e.sum()).clamp_min(0) + beta * e.sum().sqrt())
     return {"points_to_primitives": torch.stack(a).mean(), "primitives_to_points": torch.stack(b).mean(),
             "parsimony": torch.stack(c).mean()}

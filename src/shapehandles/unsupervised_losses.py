@@ -9,7 +9,7 @@ papers are in docs/training.md ("Unsupervised parsers"). Three terms, averaged o
   nearest *existing* primitive (existence as independent Bernoullis), plus
   :data:`EMPTY_COST` times the probability that none exists;
 * ``primitives_to_points``: each primitive's area-weighted surface samples to their nearest
-  point, weighted by its existence;
+  point, weighted by its existence, averaged over the ``N`` primitives;
 * ``parsimony``: ``max(1 - sum_k e_k, 0) + beta sqrt(sum_k e_k)``.
 """
 
@@ -45,7 +45,7 @@ def points_to_primitives(points: torch.Tensor, params: torch.Tensor, existence: 
 def primitives_to_points(points: torch.Tensor, params: torch.Tensor, existence: torch.Tensor,
                          handle_type: HandleType, per_face: int, generator: torch.Generator | None = None
                          ) -> torch.Tensor:
-    """``sum_k e_k sum_j w_kj min_i ||y_kj - x_i||^2``, batch mean.
+    """``1/N sum_k e_k sum_j w_kj min_i ||y_kj - x_i||^2``, batch mean.
 
     ``y_kj`` are ``6 per_face`` reparameterised samples on primitive ``k``'s surface
     (:mod:`shapehandles.kernels.surface`, the same cube points ``u`` for every primitive, drawn
@@ -61,7 +61,7 @@ def primitives_to_points(points: torch.Tensor, params: torch.Tensor, existence: 
     target = points.gather(1, idx[..., None].expand(-1, -1, 3))
     nearest = (flat - target).square().sum(-1).reshape(B, N, S)
     w = surface.face_weights(params[..., 3:6], per_face)
-    return (existence * (w * nearest).sum(-1)).sum(-1).mean()
+    return (existence * (w * nearest).sum(-1)).mean()
 
 
 def parsimony(existence: torch.Tensor, beta: float) -> torch.Tensor:
