@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +80,33 @@ def test_a_refinement_that_would_be_worse_keeps_the_parse(parsers):
     assert np.array_equal(out.params, hs.params) and np.array_equal(out.existence, hs.existence)
 
 
+_PROBE = """
+import sys
+from shapehandles.cli.main import main
+main(sys.argv[1:])
+print("dynamo:", "torch._dynamo" in sys.modules)
+"""
+
+
+def test_the_refinements_adam_is_torch_optims_to_the_bit():
+    import torch
+
+    from shapehandles.fitting.refine import _adam_update
+
+    a = torch.randn(7, 12, generator=torch.Generator().manual_seed(0)).requires_grad_(True)
+    b = a.detach().clone().requires_grad_(True)
+    opt, m, v = torch.optim.Adam([a], lr=0.01), torch.zeros_like(b), torch.zeros_like(b)
+    for t in range(50):
+        opt.zero_grad()
+        (a.sin() ** 2 + a**4).sum().backward()
+        opt.step()
+        b.grad = None
+        (b.sin() ** 2 + b**4).sum().backward()
+        with torch.no_grad():
+            _adam_update(b, b.grad, m, v, t + 1, 0.01)
+    assert torch.equal(a, b)
+
+
 def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(parsers, tmp_path):
     import trimesh
 
@@ -85,11 +114,13 @@ def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(par
     mesh = tmp_path / "table.obj"
     trimesh.Trimesh(s.vertices, s.faces, process=False).export(mesh)
     out = tmp_path / "refined.json"
-    proc = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], "--refine", "--steps", "20", "-o", out)
+    argv = ["parse", str(mesh), "--checkpoint", str(parsers["cuboid"]), "--refine", "--steps", "20", "-o", str(out)]
+    proc = subprocess.run([sys.executable, "-c", _PROBE, *argv], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     meta = json.loads(out.read_text())["meta"]["refine"]
     assert meta["steps"] == 20 and meta["objective_after"] <= meta["objective_before"]
     assert "refined: objective" in proc.stdout
+    assert proc.stdout.strip().splitlines()[-1] == "dynamo: False"  # torch.optim's 1 s import is not paid
     bad = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], "--refine", "--steps", "0", "-o", tmp_path / "x.json")
     assert_clean_failure(bad, "--steps must be at least 1")
     assert bad.returncode == 2 and not (tmp_path / "x.json").exists()

@@ -86,7 +86,7 @@ def refine_handles(hs: HandleSet, points: np.ndarray, settings: RefineSettings =
     before = objective(start)
     params = _optimise(objective, start, settings) if settings.steps else start
     keep = _prune(objective, params)
-    after = objective(params[keep])
+    after = objective(params[keep])  # afresh: each handle's samples are seeded by its place in the set
     pruned: list[int] = []
     if after < before:
         out.params[alive] = params

@@ -63,16 +63,27 @@ def adam_steps(params: np.ndarray, ht: HandleType, loss: StepLoss, steps: int, l
     torch.set_num_threads(1)  # small tensors: a second intra-op thread only adds synchronisation
     try:
         x = ht.to_free(torch.as_tensor(params, dtype=torch.float32)).requires_grad_(True)
-        opt = torch.optim.Adam([x], lr=lr)
+        m, v = torch.zeros_like(x), torch.zeros_like(x)
         for i in progress(range(steps)):
-            value = loss(ht.from_free(x), i)
-            opt.zero_grad()
-            value.backward()
-            opt.step()
+            x.grad = None
+            loss(ht.from_free(x), i).backward()
+            with torch.no_grad():
+                _adam_update(x, x.grad, m, v, i + 1, lr)
         with torch.no_grad():
             return ht.from_free(x).double().numpy()
     finally:
         torch.set_num_threads(threads)
+
+
+def _adam_update(x: torch.Tensor, g: torch.Tensor, m: torch.Tensor, v: torch.Tensor, t: int, lr: float,
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:
+    """One step of ``torch.optim.Adam``'s single-tensor update, in place. Written out because the
+    first ``torch.optim`` optimiser imports ``torch._dynamo`` (about 1 s of CPU), which a one-shot
+    command such as ``parse --refine`` or ``fit`` would pay on every run."""
+    m.lerp_(g, 1 - betas[0])
+    v.mul_(betas[1]).addcmul_(g, g, value=1 - betas[1])
+    denom = (v.sqrt() / (1 - betas[1] ** t) ** 0.5).add_(eps)
+    x.addcdiv_(m, denom, value=-lr / (1 - betas[0] ** t))
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
