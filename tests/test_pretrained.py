@@ -170,11 +170,13 @@ def test_bad_category_and_handles_are_refused_cleanly(toy, tmp_path, capsys, mon
     assert code == 2 and not out.exists()
 
 
-def test_no_shipped_model_is_one_line_in_a_real_process(toy, tmp_path):
+def test_no_shipped_model_is_one_line_in_a_real_process(toy, tmp_path, capsys, monkeypatch):
     (tmp_path / "empty").mkdir()
     proc = run("parse", toy["chair"], "--category", "chair", "-o", tmp_path / "x.json", models=tmp_path / "empty")
     assert_clean_failure(proc, "no shipped model for chair", "shipped models: none")
     assert proc.returncode == 2 and not (tmp_path / "x.json").exists()
+    code, _, err = inproc(capsys, monkeypatch, tmp_path / "empty", "parse", toy["chair"], "-o", tmp_path / "x.json")
+    assert_clean_failure(subprocess.CompletedProcess([], code, "", err), "give --checkpoint", "shipped models: none")
 
 
 def test_a_card_that_does_not_match_its_weights_is_refused(toy, tmp_path, capsys, monkeypatch):

@@ -118,7 +118,8 @@ def select(category: str | None, handles: str | None, root: Path | None = None) 
     fits = [m for m in models if category in (None, m.card["category"]) and handles in (None, m.card["handles"])]
     wanted = " / ".join(x for x in (category, handles) if x) or "any shape"
     if not fits:
-        raise ShapeHandlesError(f"no shipped model for {wanted}; shipped models: {describe(models)}")
+        hint = "" if category or handles else "give --checkpoint, or --category and --handles of a shipped model; "
+        raise ShapeHandlesError(f"no shipped model for {wanted}; {hint}shipped models: {describe(models)}")
     if len(fits) > 1:
         raise ShapeHandlesError(f"several shipped models fit {wanted}: {describe(fits)}; choose with --category and --handles")
     return fits[0]
