@@ -53,7 +53,8 @@ def test_version_1_config_reads_as_the_nested_one():
     c = ck.config
     assert (c.model.num_handles, c.model.latent_dim, c.optim.batch_size, c.loss.backend) == (4, 16, 4, "fused")
     flat = json.loads(v1_meta()["config"])
-    newer = ("backend", "augment_rotate", "augment_mirror", "coverage")  # fields added since; augmentation reads as off
+    newer = ("backend", "augment_rotate", "augment_mirror", "coverage", "objective", "parsimony", "samples_per_face",
+             "vae_regulariser", "prior_components")  # fields added since; augmentation reads as off
     assert not c.augment_rotate and not c.augment_mirror and c.loss.coverage == "paper"
     assert {k: v for k, v in c.flat().items() if k not in newer} == {k: v for k, v in flat.items() if k != "fused_loss"}
     flat.update(fused_loss=False)
@@ -91,8 +92,9 @@ def test_build_model_gives_the_weights_of_before():
     sd = build_model(ModelConfig("vae", "cuboid", 4, 16, 16), seed=7).state_dict()
     assert sd["encoder.features.0.weight"].flatten()[:3].tolist() == [
         0.020162537693977356, -0.17389605939388275, 0.09192091226577759]
-    total = sum(float(v.double().abs().sum()) for v in sd.values() if v.is_floating_point())
+    total = sum(float(v.double().abs().sum()) for k, v in sd.items() if v.is_floating_point() and "prior." not in k)
     assert total == pytest.approx(1716.7799805199793, rel=1e-12)
+    assert int(sd["prior.fitted"]) == 0  # the VAE's prior (added since) starts unfitted: N(0, I)
 
 
 @pytest.fixture()

@@ -120,12 +120,41 @@ class LoadedModel:
         with torch.no_grad():
             return self._handlesets(*self.decode(z))
 
+    # --- the VAE's prior ----------------------------------------------------------------
+
+    @property
+    def prior_name(self) -> str:
+        """``fitted`` (a prior fitted to the training codes, :mod:`shapehandles.models.prior`) or
+        ``standard`` (the paper's ``N(0, I)``: auto-encoders, and VAEs trained without one)."""
+        prior = getattr(self.model, "prior", None)
+        return "fitted" if prior is not None and prior.is_fitted else "standard"
+
+    def sample_codes(self, n: int, seed: int = 0, temperature: float = 1.0, prior: str = "auto") -> torch.Tensor:
+        """``(n, Z)`` codes from the prior (``auto``: the fitted one if the checkpoint has it, else
+        ``standard``), on the model's device; the same seed gives the same codes."""
+        if prior not in ("auto", "fitted", "standard"):
+            raise ShapeHandlesError(f"unknown prior {prior!r}; use auto, fitted or standard")
+        if prior == "fitted" and self.prior_name != "fitted":
+            raise ShapeHandlesError(f"{self.path}: this checkpoint has no fitted prior; use --prior standard")
+        g = torch.Generator().manual_seed(int(seed))
+        if prior == "standard" or self.prior_name == "standard":
+            z = temperature * torch.randn(n, self.latent_dim, generator=g)
+        else:
+            z = self.model.prior.sample(n, g, temperature)
+        return z.to(self.device)
+
+    def prior_covariance(self, prior: str = "auto") -> np.ndarray:
+        """``(Z, Z)`` covariance of the codes :meth:`sample_codes` draws (at temperature 1)."""
+        if prior == "standard" or (prior == "auto" and self.prior_name == "standard"):
+            return np.eye(self.latent_dim)
+        self.sample_codes(1, prior=prior)  # the same checks
+        return self.model.prior.covariance().cpu().numpy()
+
     def sample(self, n: int, seed: int = 0) -> list[HandleSet]:
-        """``n`` handle sets decoded from ``z ~ N(0, I)`` (seeded); needs a VAE."""
+        """``n`` handle sets decoded from ``z ~ prior`` (seeded); needs a VAE."""
         if self.kind != "vae":
             raise ShapeHandlesError(f"{self.path}: sampling needs a vae checkpoint, this one is a {self.kind}")
-        g = torch.Generator().manual_seed(seed)
-        return self.decode_handlesets(torch.randn(n, self.latent_dim, generator=g))
+        return self.decode_handlesets(self.sample_codes(n, seed))
 
     def _handlesets(self, params: torch.Tensor, existence: torch.Tensor) -> list[HandleSet]:
         p = params.detach().cpu().double().numpy()

@@ -24,3 +24,7 @@ DEFAULT_BACKEND: Backend = "auto"
 Coverage = Literal["paper", "uncovered-cost"]
 """How eq. 4 scores a target that no generated handle covers (docs/training.md, "Coverage readings")."""
 COVERAGES: tuple[str, ...] = ("paper", "uncovered-cost")
+Regulariser = Literal["unbiased", "batch"]
+"""How the VAE's moment term is estimated (docs/training.md, "The VAE's prior"): ``batch`` from
+one batch's moments as the paper writes it, ``unbiased`` without bias at any batch size."""
+REGULARISERS: tuple[str, ...] = ("unbiased", "batch")

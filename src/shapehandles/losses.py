@@ -18,7 +18,9 @@ import torch
 from shapehandles.fused import fields, set_losses
 from shapehandles.handles import HandleType
 from shapehandles.kernels.similarity import pairwise_l2, pairwise_sq_dist
-from shapehandles.loss_kinds import BACKENDS, COVERAGES, DEFAULT_BACKEND, Backend, Coverage, Similarity
+from shapehandles.loss_kinds import (
+    BACKENDS, COVERAGES, DEFAULT_BACKEND, REGULARISERS, Backend, Coverage, Regulariser, Similarity,
+)
 
 _BIG = 1e6
 
@@ -159,17 +161,36 @@ def reconstruction(dist: torch.Tensor, existence: torch.Tensor, target_mask: tor
     return precision(dist, existence, target_mask) + coverage(dist, existence, target_mask)
 
 
-def vae_regulariser(z: torch.Tensor, c: float = 0.01, generator: torch.Generator | None = None) -> torch.Tensor:
+def vae_regulariser(
+    z: torch.Tensor, c: float = 0.01, generator: torch.Generator | None = None, form: Regulariser = "unbiased"
+) -> torch.Tensor:
     """Moment-matching regulariser of the VAE (paper Sec. 4.4, after Gadelha et al. 2018).
 
     The paper writes ``||cov(Q(x) + delta)||_F + E[Q(x)]`` with ``delta ~ N(0, cI)``. Read
-    literally, the first term would shrink the codes to a point and the second is a vector,
-    so we implement the reading under which sampling ``z ~ N(0, I)`` is meaningful: the
-    batch covariance of the noisy codes is pulled to the identity and their mean to zero,
-    ``||cov(z + delta) - I||_F + ||mean(z)||_2``. ``z`` is ``(B, Z)`` with ``B >= 2``.
+    literally, the first term would shrink the codes to a point and the second is a vector, so
+    both forms pull the noisy codes ``x = z + delta`` toward zero mean and identity covariance,
+    the reading under which sampling ``z ~ N(0, I)`` is meaningful. ``z`` is ``(B, Z)``, ``B >= 2``.
+
+    * ``batch``: ``||cov_B(x) - I||_F + ||mean_B(z)||_2`` over the batch. A covariance of ``B``
+      codes has rank ``B - 1``, so for ``B <= Z`` this is at least ``sqrt(Z - B + 1)`` (15 at the
+      paper's 256-d codes and our batch of 32) and is lowest for codes in a ``B - 1``-dimensional
+      subspace: it fights a code distribution that fills ``Z`` dimensions.
+    * ``unbiased``: ``||E[x x^T] - I||_F^2 + ||E[x]||^2`` estimated without bias from the batch,
+      with U-statistics over its pairs ``i != j``: ``tr(E[xx^T]^2) = E[(x_i . x_j)^2]``,
+      ``tr E[xx^T] = E[|x_i|^2]`` and ``|E[x]|^2 = E[x_i . x_j]``. Its expectation is the
+      population's mismatch, 0 exactly at ``N(0, I)`` moments, whatever ``B``; it is a squared
+      norm (an unbiased estimate of a norm does not exist), so a single batch's value may be < 0.
     """
+    if form not in REGULARISERS:
+        raise ValueError(f"unknown regulariser {form!r}; use one of {', '.join(REGULARISERS)}")
     delta = torch.randn(z.shape, dtype=z.dtype, device=z.device, generator=generator) * (c**0.5)
     x = z + delta
+    if form == "unbiased":
+        b, dim = x.shape
+        gram = x @ x.T
+        pairs = ~torch.eye(b, dtype=torch.bool, device=x.device)
+        cross = gram[pairs]
+        return (cross**2).mean() - 2 * gram.diagonal().mean() + dim + cross.mean()
     mu = x.mean(dim=0)
     xc = x - mu
     cov = xc.T @ xc / max(z.shape[0] - 1, 1)

@@ -75,10 +75,10 @@ def encode(model: Any, handles: Sequence[HandleSet]) -> torch.Tensor:
     return torch.as_tensor(z, dtype=torch.float32).detach().to(model_device(model))
 
 
-def prior(model: Any, n: int, seed: int, std: float = 1.0) -> torch.Tensor:
-    """``n`` codes ``z ~ N(0, std^2 I)`` from a seeded generator (same seed, same codes)."""
-    g = torch.Generator().manual_seed(int(seed))
-    return (std * torch.randn(n, int(model.latent_dim), generator=g)).to(model_device(model))
+def prior(model: Any, n: int, seed: int, std: float = 1.0, kind: str = "auto") -> torch.Tensor:
+    """``n`` codes from the model's prior at temperature ``std`` (seeded: same seed, same codes):
+    a VAE's fitted prior where it has one (``kind`` auto), else ``N(0, std^2 I)``."""
+    return model.sample_codes(n, seed, std, kind)
 
 
 def per_set_coverage(dist: torch.Tensor, existence: torch.Tensor) -> torch.Tensor:

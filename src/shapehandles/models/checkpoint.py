@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from shapehandles.errors import ShapeHandlesError
-from shapehandles.models.config import ModelConfig
+from shapehandles.models.config import ModelConfig, legacy_fields
 
 FORMAT = "shapehandles-checkpoint/2"
 FORMATS = {"shapehandles-checkpoint/1": 1, FORMAT: 2}  # readable formats -> version
@@ -48,7 +48,7 @@ class CheckpointFile:
         obj = self.config.get("model", {}) if self.version >= 2 else self.config
         names = ModelConfig.__dataclass_fields__
         try:
-            return ModelConfig(**{k: v for k, v in obj.items() if k in names}).validate()
+            return ModelConfig(**{**legacy_fields(obj), **{k: v for k, v in obj.items() if k in names}}).validate()
         except (AttributeError, TypeError) as e:
             raise ShapeHandlesError(f"{self.path}: checkpoint metadata is damaged ({e})") from None
 

@@ -27,6 +27,9 @@ class ModelConfig:
     hidden: int = 256
     num_points: int = 1024
     """Points per input shape (parser); each shape's points are resampled to this many."""
+    prior_components: int = 1
+    """VAE: Gaussian components of the sampling prior, fitted to the training codes when training
+    ends (0: sample the paper's N(0, I); docs/training.md, "The VAE's prior")."""
 
     def validate(self) -> "ModelConfig":
         """Raise one clear line for a value that cannot work."""
@@ -37,9 +40,16 @@ class ModelConfig:
         for name in ("num_handles", "latent_dim", "hidden", "num_points"):
             if getattr(self, name) < 1:
                 raise ShapeHandlesError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.prior_components < 0:
+            raise ShapeHandlesError(f"--prior-components must be at least 0, got {self.prior_components}")
         return self
 
     @property
     def num_params(self) -> int:
         return get_handle_type(self.handle_type).num_params
 
+
+def legacy_fields(model: dict) -> dict:
+    """Fields a model config written before them lacks, with the values that give what those runs
+    did: a VAE then sampled N(0, I) (no fitted prior). Merge them under the config's own fields."""
+    return {"prior_components": 0} if model.get("kind") == "vae" else {}

@@ -5,7 +5,9 @@
   size) -> 512-d code -> set decoder (Sec. 4.2).
 * ``vae``: the auto-encoder with a 256-d code ``Q(x)``; in training the decoder sees the noisy
   code ``Q(x) + delta``, ``delta ~ N(0, cI)`` and the loss adds ``lambda L_reg`` (Sec. 4.3,
-  :func:`shapehandles.losses.vae_regulariser`). At test time ``z ~ N(0, I)`` is decoded.
+  :func:`shapehandles.losses.vae_regulariser`). At test time ``z ~ prior`` is decoded: the
+  paper's ``N(0, I)``, or (ours, the default) ``prior``, a :class:`~shapehandles.models.prior.CodePrior`
+  fitted to the training codes when training ends.
 """
 
 from __future__ import annotations
@@ -17,12 +19,16 @@ from shapehandles.handles import get_handle_type
 from shapehandles.model_kinds import KINDS, Kind
 from shapehandles.models.decoder import SetDecoder
 from shapehandles.models.pointnet import PointNetEncoder
+from shapehandles.models.prior import CodePrior
 
 
 class HandleModel(nn.Module):
     """Encoder + two-branch set decoder. ``encode`` takes points or handle sets by ``kind``."""
 
-    def __init__(self, kind: Kind, handle_type: str, num_handles: int, latent_dim: int, hidden: int = 256):
+    def __init__(
+        self, kind: Kind, handle_type: str, num_handles: int, latent_dim: int, hidden: int = 256,
+        prior_components: int = 0,
+    ):
         super().__init__()
         if kind not in KINDS:
             raise ValueError(f"unknown model kind {kind!r}; use one of {', '.join(KINDS)}")
@@ -34,6 +40,7 @@ class HandleModel(nn.Module):
         # able to match N(0, I), hence a linear map after the pool (VAE only).
         self.to_latent = nn.Linear(latent_dim, latent_dim) if kind == "vae" else nn.Identity()
         self.decoder = SetDecoder(latent_dim, handle_type, num_handles, hidden)
+        self.prior = CodePrior(latent_dim, prior_components) if kind == "vae" and prior_components > 0 else None
 
     def encode(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Points ``(B, P, 3)`` (parser) or handle params ``(B, M, D)`` + mask -> code ``(B, Z)``."""

@@ -23,8 +23,10 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from shapehandles.errors import ShapeHandlesError
-from shapehandles.loss_kinds import BACKENDS, COVERAGES, DEFAULT_BACKEND, Backend, Coverage, Similarity
-from shapehandles.models.config import ModelConfig
+from shapehandles.loss_kinds import (
+    BACKENDS, COVERAGES, DEFAULT_BACKEND, REGULARISERS, Backend, Coverage, Regulariser, Similarity,
+)
+from shapehandles.models.config import ModelConfig, legacy_fields
 
 Precision = Literal["auto", "bf16", "fp32"]  # see shapehandles.train.precision
 Schedule = Literal["alternating", "joint"]
@@ -56,6 +58,10 @@ class LossConfig:
     """paper: eq. 4 as written (an uncovered target costs nothing, so joint training can switch
     every handle off); uncovered-cost: the chance that no handle exists pays the target's largest
     D (docs/training.md, "Coverage readings")."""
+    vae_regulariser: Regulariser = "unbiased"
+    """How the VAE's moment term is estimated: unbiased (at any batch size) or batch (one batch's
+    covariance, as the paper writes it; it cannot reach its target when the batch is smaller than
+    the code; docs/training.md, "The VAE's prior")."""
     vae_lambda: float = 0.1
     vae_c: float = 0.01
 
@@ -107,6 +113,10 @@ class TrainConfig:
             raise ShapeHandlesError(f"unknown --backend {self.loss.backend!r}; use one of {', '.join(BACKENDS)}")
         if self.loss.coverage not in COVERAGES:
             raise ShapeHandlesError(f"unknown --coverage {self.loss.coverage!r}; use one of {', '.join(COVERAGES)}")
+        if self.loss.vae_regulariser not in REGULARISERS:
+            raise ShapeHandlesError(
+                f"unknown --vae-regulariser {self.loss.vae_regulariser!r}; use one of {', '.join(REGULARISERS)}"
+            )
         self._validate_objective()
         for name, value in (("iterations", self.optim.iterations), ("probes_per_axis", self.loss.probes_per_axis),
                             ("checkpoint_every", self.checkpoint_every), ("log_every", self.log_every)):
@@ -187,6 +197,11 @@ class TrainConfig:
             raise ShapeHandlesError(f"{where}: bad config (not a JSON object)")
         if not any(s in obj for s in SECTIONS):
             obj = _nest(obj)
+        elif isinstance(obj.get("model"), dict) and obj["model"].get("kind") == "vae":
+            # a VAE written before the prior and the unbiased regulariser reads as what it did
+            obj = {**obj, "model": {**legacy_fields(obj["model"]), **obj["model"]}}
+            if isinstance(obj.get("loss", {}), dict):
+                obj["loss"] = {"vae_regulariser": "batch", **obj.get("loss", {})}
         unknown = sorted(set(obj) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ShapeHandlesError(f"{where}: unknown config field(s) {', '.join(unknown)}")
@@ -219,6 +234,8 @@ def _nest(flat: dict[str, Any]) -> dict[str, Any]:
     """A flat (pre-section) config's fields sorted into the sections; unknown names stay on top."""
     flat = dict(flat)
     flat.setdefault("precision", "fp32")  # configs written before mixed precision trained in fp32
+    if flat.get("kind") == "vae":  # ... and VAEs before the prior and the unbiased regulariser
+        flat = {**legacy_fields(flat), "vae_regulariser": "batch", **flat}
     if "fused_loss" in flat and "backend" not in flat:
         flat["backend"] = "fused" if flat.pop("fused_loss") else DEFAULT_BACKEND
     out: dict[str, Any] = {s: {} for s in SECTIONS}

@@ -96,6 +96,7 @@ class Trainer:
         self.state = ckpt_io.TrainState()
         self._resume_ckpt: ckpt_io.Checkpoint | None = None
         self._started, self._bar, self._t0 = False, None, 0.0
+        self._last_opt: torch.optim.Optimizer | None = None  # the final checkpoint keeps its state
         if resume:
             self._load_for_resume()
 
@@ -142,7 +143,9 @@ class Trainer:
         )
         terms = {"coverage": c, "precision": p}
         if cfg.model.kind == "vae":
-            terms["regulariser"] = losses.vae_regulariser(z, cfg.loss.vae_c, generator=noise_gen)
+            terms["regulariser"] = losses.vae_regulariser(
+                z, cfg.loss.vae_c, generator=noise_gen, form=cfg.loss.vae_regulariser
+            )
         return terms
 
     def _loss(self, stage: str, terms: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -182,6 +185,7 @@ class Trainer:
 
     def finish(self) -> Path:
         """Close the progress bar, draw the loss curve; under DDP every rank ends with rank 0's model."""
+        self.fit_prior()
         if self.ctx.distributed:  # DDP syncs parameters; batch-norm running statistics stay per rank
             for b in self.model.buffers():
                 torch.distributed.broadcast(b, src=0)
@@ -202,6 +206,32 @@ class Trainer:
         self.ctx.barrier()
         return self.out
 
+    def fit_prior(self) -> None:
+        """Fit a finished VAE's sampling prior (:mod:`shapehandles.models.prior`) to the codes ``Q(x)``
+        of every training shape (eval mode, no noise) and save it with the weights. Rank 0 fits;
+        the buffers then reach every rank with the others. A resumed finished run keeps its prior."""
+        prior = self.model.prior
+        if prior is None or not self.state.complete or prior.is_fitted:
+            return
+        if self.ctx.is_main:
+            sets = [torch.as_tensor(self.stream.dataset[i]["params"], dtype=torch.float32)
+                    for i in range(len(self.stream.dataset))]
+            was_training = self.model.training
+            self.model.eval()
+            codes = []
+            try:
+                with torch.no_grad():
+                    for start in range(0, len(sets), 256):
+                        chunk = sets[start : start + 256]
+                        params = torch.nn.utils.rnn.pad_sequence(chunk, batch_first=True).to(self.device)
+                        mask = torch.arange(params.shape[1], device=self.device) < torch.tensor(
+                            [len(s) for s in chunk], device=self.device)[:, None]
+                        codes.append(self.model.encode(params, mask))
+            finally:
+                self.model.train(was_training)
+            prior.fit(torch.cat(codes), self.config.loss.vae_c, seed=self.config.seed)
+            self._save(self._last_opt)
+
     def existing_handles(self) -> int:
         """How many handles the model keeps (existence > 0.5, eval mode) on the first training batch."""
         was_training = self.model.training
@@ -221,7 +251,7 @@ class Trainer:
         stages, per_stage = cfg.stages(), cfg.stage_iterations()
         stage = stages[si]
         trained = set_stage(self.model, stage)
-        opt = torch.optim.Adam(trained, lr=cfg.optim.lr)
+        opt = self._last_opt = torch.optim.Adam(trained, lr=cfg.optim.lr)
         start = 0
         ck = self._resume_ckpt
         if ck is not None and ck.state.stage == si:

@@ -1,0 +1,113 @@
+"""The VAE's sampling distribution: a Gaussian mixture fitted to the training codes (ours).
+
+The decoder is trained on ``Q(x) + delta``, ``delta ~ N(0, cI)``, at the codes of the training
+shapes. However well the regulariser pulls those codes toward ``N(0, I)``, sampling is only
+sound where the decoder was trained. So after training the codes of the training set are
+fitted by a ``K``-component Gaussian mixture (EM, full covariances), and each component's
+covariance gets the training noise ``cI`` added: the mixture then describes the very inputs
+the decoder saw. ``z ~ prior`` draws a component, then ``mu_k + T L_k eps`` (``T``: the
+temperature, ``L_k``: the Cholesky factor). An unfitted prior (``fitted == 0``, checkpoints
+written before it) is the paper's ``N(0, I)``. See docs/training.md "The VAE's prior".
+
+The parameters are buffers of :class:`CodePrior`, so they live in the checkpoint's weights and
+follow the model across devices and DDP ranks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+DEFAULT_COMPONENTS = 1
+
+
+class CodePrior(nn.Module):
+    """A ``K``-component Gaussian mixture over ``Z``-d codes; ``N(0, I)`` until :meth:`fit` runs."""
+
+    def __init__(self, dim: int, components: int = DEFAULT_COMPONENTS):
+        super().__init__()
+        self.register_buffer("weights", torch.full((components,), 1.0 / components))
+        self.register_buffer("means", torch.zeros(components, dim))
+        self.register_buffer("scale_tril", torch.eye(dim).repeat(components, 1, 1))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.uint8))
+
+    @property
+    def is_fitted(self) -> bool:
+        return bool(self.fitted)
+
+    def fit(self, codes: torch.Tensor, noise_var: float, seed: int = 0, iterations: int = 100) -> "CodePrior":
+        """Fit the mixture to ``codes (n, Z)`` (float64 EM); each covariance gets ``noise_var * I``."""
+        dim = self.means.shape[1]
+        if codes.ndim != 2 or codes.shape[1] != dim or codes.shape[0] < 2:
+            raise ValueError(f"need at least 2 codes of dimension {dim}, got {tuple(codes.shape)}")
+        k = min(self.weights.shape[0], codes.shape[0] - 1)  # a small dataset fills fewer components
+        w, mu, cov = fit_mixture(codes.detach().double().cpu(), k, seed, iterations, reg=max(noise_var, 1e-6))
+        self.weights.zero_()
+        self.weights[:k] = w
+        self.means.zero_()
+        self.means[:k] = mu
+        self.scale_tril.copy_(torch.eye(dim).expand_as(self.scale_tril))
+        self.scale_tril[:k] = torch.linalg.cholesky(cov)
+        self.fitted.fill_(1)
+        return self
+
+    def sample(self, n: int, generator: torch.Generator, temperature: float = 1.0) -> torch.Tensor:
+        """``(n, Z)`` codes on the CPU from ``generator``: the mixture's, or ``N(0, T^2 I)`` unfitted."""
+        dim = self.means.shape[1]
+        eps = torch.randn(n, dim, generator=generator)
+        if not self.is_fitted:
+            return temperature * eps
+        comp = torch.multinomial(self.weights.cpu(), n, replacement=True, generator=generator)
+        tril = self.scale_tril.cpu()[comp]
+        return self.means.cpu()[comp] + temperature * (tril @ eps[:, :, None])[:, :, 0]
+
+    def covariance(self) -> torch.Tensor:
+        """``(Z, Z)`` covariance of the whole mixture (identity when unfitted)."""
+        w, mu = self.weights.double(), self.means.double()
+        tril = self.scale_tril.double()
+        within = torch.einsum("k,kij->ij", w, tril @ tril.transpose(1, 2))
+        centre = (w[:, None] * mu).sum(0)
+        between = torch.einsum("k,ki,kj->ij", w, mu - centre, mu - centre)
+        return within + between
+
+
+def fit_mixture(
+    x: torch.Tensor, k: int, seed: int, iterations: int, reg: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """EM for a full-covariance Gaussian mixture on ``x (n, d)``: weights, means, covariances.
+
+    Starts from ``k`` seeded distinct points (k-means++ style spread) and stops when the mean
+    log-likelihood improves by less than 1e-6 per point. ``reg * I`` is added to every covariance
+    (it keeps them positive definite when a component holds fewer than ``d`` points).
+    """
+    n, d = x.shape
+    eye = torch.eye(d, dtype=x.dtype)
+    if k == 1:
+        return torch.ones(1, dtype=x.dtype), x.mean(0, keepdim=True), (_cov(x, torch.ones(n, dtype=x.dtype)) + reg * eye)[None]
+    g = torch.Generator().manual_seed(int(seed))
+    centres = [x[torch.randint(n, (1,), generator=g)].squeeze(0)]
+    for _ in range(1, k):  # k-means++: each new centre drawn by its squared distance to the others
+        d2 = torch.cdist(x, torch.stack(centres)).min(1).values ** 2
+        centres.append(x[torch.multinomial(d2 / d2.sum(), 1, generator=g)].squeeze(0))
+    resp = torch.nn.functional.one_hot(torch.cdist(x, torch.stack(centres)).argmin(1), k).to(x.dtype)
+    last = -math.inf
+    for _ in range(iterations):
+        nk = resp.sum(0) + 1e-10
+        w = nk / n
+        mu = (resp.T @ x) / nk[:, None]
+        cov = torch.stack([_cov(x - mu[j], resp[:, j], centred=True) for j in range(k)]) + reg * eye
+        logp = torch.distributions.MultivariateNormal(mu, covariance_matrix=cov).log_prob(x[:, None, :]) + w.log()
+        ll = torch.logsumexp(logp, dim=1)
+        resp = (logp - ll[:, None]).exp()
+        if ll.mean().item() - last < 1e-6:
+            break
+        last = ll.mean().item()
+    return w, mu, cov
+
+
+def _cov(x: torch.Tensor, r: torch.Tensor, centred: bool = False) -> torch.Tensor:
+    """Weighted (biased) covariance of the rows of ``x`` with weights ``r``."""
+    xc = x if centred else x - (r[:, None] * x).sum(0) / r.sum()
+    return (r[:, None] * xc).T @ xc / r.sum()

@@ -1,0 +1,169 @@
+"""The VAE's prior: the unbiased moment regulariser and the Gaussian mixture fitted to the codes."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from _train_fixtures import make_dataset, train_tiny_vae
+from shapehandles import apps, losses
+from shapehandles.errors import ShapeHandlesError
+from shapehandles.inference import load_checkpoint
+from shapehandles.models.prior import CodePrior, fit_mixture
+from shapehandles.train import TrainConfig
+
+
+def looped_unbiased(x: torch.Tensor) -> float:
+    """The U-statistic written out: pairs i != j, the trace identities one term at a time."""
+    b, dim = x.shape
+    sq = cross = 0.0
+    for i in range(b):
+        for j in range(b):
+            if i != j:
+                d = float(x[i] @ x[j])
+                sq += d * d
+                cross += d
+    pairs = b * (b - 1)
+    return sq / pairs - 2 * float((x * x).sum()) / b + dim + cross / pairs
+
+
+@given(st.integers(2, 7), st.integers(1, 5), st.integers(0, 10_000))
+@settings(max_examples=25, deadline=None)
+def test_unbiased_regulariser_matches_the_looped_formula(b, dim, seed):
+    z = torch.randn(b, dim, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    got = losses.vae_regulariser(z, c=0.0, form="unbiased")
+    assert math.isclose(float(got), looped_unbiased(z), rel_tol=1e-9, abs_tol=1e-9)
+
+
+def test_unbiased_regulariser_has_the_population_mismatch_as_its_mean():
+    """At N(0, I) the expectation is 0 even for batches much smaller than the code; at N(mu, s^2 I)
+    it is ||(s^2 + c) I + mu mu^T - I||_F^2 + ||mu||^2, which the batch form cannot estimate."""
+    g = torch.Generator().manual_seed(0)
+    b, dim, n = 8, 32, 4000
+    z = torch.randn(n, b, dim, generator=g, dtype=torch.float64)
+    c = 0.01
+    at_target = torch.stack([losses.vae_regulariser(zb * (1 - c) ** 0.5, c, g) for zb in z])
+    assert abs(float(at_target.mean())) < 4 * float(at_target.std()) / n**0.5
+    mu, s = 0.3, 0.5
+    off = torch.stack([losses.vae_regulariser(zb * s + mu, c, g) for zb in z])
+    m = ((s**2 + c) * torch.eye(dim) + mu**2 * torch.ones(dim, dim) - torch.eye(dim)).pow(2).sum() + dim * mu**2
+    assert abs(float(off.mean()) - float(m)) < 4 * float(off.std()) / n**0.5
+    batch = torch.stack([losses.vae_regulariser(zb * (1 - c) ** 0.5, c, g, form="batch") for zb in z[:50]])
+    assert float(batch.min()) >= math.sqrt(dim - b + 1) - 1e-9  # rank b - 1: never near its target
+
+
+def test_regulariser_gradients_are_finite_at_collapsed_codes():
+    for form in ("unbiased", "batch"):
+        z = torch.zeros(4, 16, requires_grad=True)
+        losses.vae_regulariser(z, c=0.0, form=form).backward()
+        assert torch.isfinite(z.grad).all()
+    with pytest.raises(ValueError, match="unknown regulariser"):
+        losses.vae_regulariser(torch.zeros(2, 2), form="kl")
+
+
+def test_mixture_fit_recovers_two_separated_gaussians():
+    g = torch.Generator().manual_seed(1)
+    a = torch.randn(400, 3, generator=g, dtype=torch.float64) * 0.2 + torch.tensor([2.0, 0, 0], dtype=torch.float64)
+    b = torch.randn(200, 3, generator=g, dtype=torch.float64) * 0.5 - torch.tensor([2.0, 0, 0], dtype=torch.float64)
+    w, mu, cov = fit_mixture(torch.cat([a, b]), 2, seed=0, iterations=200, reg=1e-6)
+    order = mu[:, 0].argsort(descending=True)
+    w, mu, cov = w[order], mu[order], cov[order]
+    torch.testing.assert_close(w, torch.tensor([2 / 3, 1 / 3], dtype=torch.float64), atol=0.01, rtol=0)
+    torch.testing.assert_close(mu, torch.stack([a.mean(0), b.mean(0)]), atol=0.02, rtol=0)
+    torch.testing.assert_close(cov[0].diagonal(), a.var(0, unbiased=False), atol=0.01, rtol=0)
+
+
+def test_prior_adds_the_training_noise_and_its_covariance_matches_its_samples():
+    g = torch.Generator().manual_seed(2)
+    codes = torch.randn(300, 4, generator=g) @ torch.tensor([[1.0, 0.5, 0, 0], [0, 0.3, 0, 0], [0, 0, 0.1, 0],
+                                                            [0, 0, 0, 0.0]]) + 1.0
+    prior = CodePrior(4, components=3).fit(codes, noise_var=0.01)
+    assert prior.is_fitted and float(prior.weights.sum()) == pytest.approx(1.0)
+    z = prior.sample(40_000, torch.Generator().manual_seed(0))
+    emp = torch.cov(z.double().T)
+    torch.testing.assert_close(emp, prior.covariance(), atol=0.03, rtol=0.05)
+    assert float(prior.covariance()[3, 3]) == pytest.approx(0.01, rel=0.05)  # a dead direction keeps c
+    cold = prior.sample(2000, torch.Generator().manual_seed(0), temperature=0.0)
+    assert {tuple(r) for r in cold.round(decimals=5).tolist()} <= {tuple(r) for r in prior.means.round(decimals=5).tolist()}
+
+
+def test_an_unfitted_prior_is_the_standard_normal_and_few_codes_fill_few_components():
+    prior = CodePrior(3, components=4)
+    z = prior.sample(5, torch.Generator().manual_seed(7), temperature=2.0)
+    torch.testing.assert_close(z, 2.0 * torch.randn(5, 3, generator=torch.Generator().manual_seed(7)))
+    prior.fit(torch.randn(3, 3, generator=torch.Generator().manual_seed(0)), noise_var=0.01)
+    assert int((prior.weights > 0).sum()) == 2  # at most n - 1 components from n codes
+    assert torch.isfinite(prior.sample(10, torch.Generator().manual_seed(0))).all()
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("prior")
+    return train_tiny_vae(make_dataset(root / "data"), root / "run", iterations=5)
+
+
+def test_training_fits_the_prior_to_the_training_codes(trained):
+    m = load_checkpoint(trained, device="cpu")
+    assert m.prior_name == "fitted"
+    data = Path(trained).parent.parent / "data"
+    from shapehandles.handle_file import load_handles
+
+    sets = [load_handles(p) for p in sorted((data / "shapes").glob("*.json"))]
+    codes = m.encode(sets).double()
+    torch.testing.assert_close(m.model.prior.means[0].double(), codes.mean(0), atol=1e-5, rtol=0)
+    cov = m.prior_covariance()
+    want = np.cov(codes.numpy().T, bias=True) + 0.01 * np.eye(m.latent_dim)
+    np.testing.assert_allclose(cov, want, atol=1e-5)
+    fitted = apps.sample(m, 2, seed=3)
+    standard = apps.sample(m, 2, seed=3, prior="standard")
+    assert fitted[0].meta["prior"] == "fitted" and standard[0].meta["prior"] == "standard"
+    assert not np.allclose(fitted[0].params, standard[0].params)
+    assert np.array_equal(apps.sample(m, 2, seed=3)[1].params, fitted[1].params)
+
+
+def test_a_vae_written_before_the_prior_loads_and_samples_the_standard_normal(trained, tmp_path):
+    """Strip the prior's weights and fields: the file a previous version wrote. It reads as it did."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    with safe_open(str(trained), framework="pt") as f:
+        meta = f.metadata()
+        tensors = {k: f.get_tensor(k) for k in f.keys() if not k.startswith("model/prior.")}
+    config = json.loads(meta["config"])
+    del config["model"]["prior_components"], config["loss"]["vae_regulariser"]
+    old = tmp_path / "old.safetensors"
+    save_file(tensors, str(old), metadata={**meta, "config": json.dumps(config)})
+    m = load_checkpoint(old, device="cpu")
+    assert m.prior_name == "standard" and np.array_equal(m.prior_covariance(), np.eye(m.latent_dim))
+    assert apps.sample(m, 1, seed=0)[0].meta["prior"] == "standard"
+    with pytest.raises(ShapeHandlesError, match="no fitted prior"):
+        apps.sample(m, 1, prior="fitted")
+    read = TrainConfig.from_json(config)
+    assert read.loss.vae_regulariser == "batch" and read.model.prior_components == 0
+
+
+def test_resuming_a_finished_run_keeps_its_prior(trained):
+    from shapehandles.train import checkpoint as ckpt_io
+    from shapehandles.train import run
+
+    before = ckpt_io.load(trained).model["prior.means"].clone()
+    config = TrainConfig.from_json(json.loads((trained.parent / "config.json").read_text()))
+    run(config, progress=False, resume=True)
+    assert torch.equal(ckpt_io.load(trained).model["prior.means"], before)
+
+
+def test_bad_prior_choices_are_refused(trained):
+    m = load_checkpoint(trained, device="cpu")
+    with pytest.raises(ShapeHandlesError, match="unknown prior"):
+        m.sample_codes(2, prior="flow")
+    with pytest.raises(ShapeHandlesError, match="prior-components"):
+        TrainConfig().replace(prior_components=-1).validate()
+    with pytest.raises(ShapeHandlesError, match="vae-regulariser"):
+        TrainConfig().replace(vae_regulariser="kl").validate()
