@@ -9,11 +9,12 @@ handles ``H`` (the existence terms: only handles with existence > 0.5 count, as 
 * precision: the mean over each handle's surface samples (``HandleType.sample_surface``, seeded)
   of the distance to the nearest point of ``X``, averaged over the handles.
 
-Adam (``fitting.refine.adam_steps``, in the type's free variables) minimises coverage plus a
-surrogate of precision: every few steps each handle's samples are matched to their nearest input
-points, and ``|d_h(x)|`` at those points pulls the handle's surface onto them. Then handles whose
-removal lowers the objective are pruned (their existence set to 0, their indices in the summary),
-and the result is kept only if its objective is below the parse's: refinement never makes it worse.
+Handles whose removal lowers the objective are pruned first (smallest first), so that fewer are
+optimised. Adam (``fitting.refine.adam_steps``, in the type's free variables) then minimises
+coverage plus a surrogate of precision: every few steps each handle's samples are matched to
+their nearest input points, and ``|d_h(x)|`` at those points pulls the handle's surface onto them.
+A second pruning follows. Pruned handles get existence 0 and are listed in the summary; the
+result is kept only if its objective is below the parse's: refinement never makes it worse.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from shapehandles.apps.latent import torch_threads
 from shapehandles.fitting.refine import adam_steps
 from shapehandles.handle_file import HandleSet
 from shapehandles.handles import HandleType, get_handle_type
@@ -73,6 +75,11 @@ def refine_handles(hs: HandleSet, points: np.ndarray, settings: RefineSettings =
     """``hs`` (canonical frame) refined against canonical ``points (P, 3)``, and a summary:
     ``objective_before``, ``objective_after`` (None when no handle exists), ``steps``, ``pruned``
     (indices into ``hs`` whose existence became 0)."""
+    with torch_threads(1):  # small tensors; a second thread only adds synchronisation (40x slower on a busy CPU)
+        return _refine(hs, points, settings)
+
+
+def _refine(hs: HandleSet, points: np.ndarray, settings: RefineSettings) -> tuple[HandleSet, dict]:
     ht = get_handle_type(hs.type)
     rng = np.random.default_rng(settings.seed)
     pts = np.asarray(points, dtype=np.float64)
@@ -82,15 +89,15 @@ def refine_handles(hs: HandleSet, points: np.ndarray, settings: RefineSettings =
     out = HandleSet(hs.type, hs.params.copy(), hs.existence.copy(), frame=hs.frame, meta=dict(hs.meta))
     if not len(alive):
         return out, {"objective_before": None, "objective_after": None, "steps": 0, "pruned": []}
-    start = hs.params[alive]
-    before = objective(start)
-    params = _optimise(objective, start, settings) if settings.steps else start
+    before = objective(hs.params[alive])
+    rows = alive[_prune(objective, hs.params[alive])]  # what only adds error goes first: fewer to optimise
+    params = _optimise(objective, hs.params[rows], settings) if settings.steps else hs.params[rows]
     keep = _prune(objective, params)
     after = objective(params[keep])  # afresh: each handle's samples are seeded by its place in the set
     pruned: list[int] = []
     if after < before:
-        out.params[alive] = params
-        pruned = [int(i) for i in alive[~keep]]
+        out.params[rows] = params
+        pruned = sorted(set(alive.tolist()) - set(rows[keep].tolist()))
         out.existence[pruned] = 0.0
     else:
         after = before
