@@ -121,6 +121,7 @@ def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(par
     assert meta["steps"] == 20 and meta["objective_after"] <= meta["objective_before"]
     assert "refined: objective" in proc.stdout
     assert proc.stdout.strip().splitlines()[-1] == "dynamo: False"  # torch.optim's 1 s import is not paid
-    bad = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], "--refine", "--steps", "0", "-o", tmp_path / "x.json")
-    assert_clean_failure(bad, "--steps must be at least 1")
-    assert bad.returncode == 2 and not (tmp_path / "x.json").exists()
+    for flags, needle in ((["--refine", "--steps", "0"], "--steps must be at least 1"), (["--steps", "20"], "--steps needs --refine")):
+        bad = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], *flags, "-o", tmp_path / "x.json")
+        assert_clean_failure(bad, needle)
+        assert bad.returncode == 2 and not (tmp_path / "x.json").exists()

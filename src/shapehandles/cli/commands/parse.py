@@ -30,7 +30,7 @@ def main(
     num_samples: int = 10000,
     up: UpAxis = "y",
     refine: bool = False,
-    steps: int = 100,
+    steps: int | None = None,
 ) -> None:
     """Parse ``source`` with ``checkpoint`` (or a shipped model) and write the handles to ``out``.
 
@@ -44,7 +44,7 @@ def main(
         num_samples: surface points drawn from a mesh.
         up: SOURCE's axis that points up, turned to +Y (z for Z-up CAD / Blender / TOSCA; write negative ones as --up=-z).
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
-        steps: the refinement's Adam steps.
+        steps: the refinement's Adam steps (default 100; needs --refine).
     """
     from shapehandles.cli.guards import output_file
     from shapehandles.data.meshes import normalise, up_rotation
@@ -53,8 +53,8 @@ def main(
     from shapehandles.inference import MIN_POINTS, read_points
 
     output_file(out, (".json",), inputs=(source, checkpoint))
-    if steps < 1:
-        raise ShapeHandlesError(f"--steps must be at least 1, got {steps}")
+    if steps is not None and (steps < 1 or not refine):
+        raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
     model, name = _model(checkpoint, category, handles)
     points = read_points(source, num_samples=num_samples, seed=seed)
     if len(points) < MIN_POINTS:
@@ -66,7 +66,8 @@ def main(
     if refine:
         from shapehandles.apps.refine import RefineSettings, refine_handles
 
-        hs, summary = refine_handles(hs, canonical, RefineSettings(steps=steps, seed=seed))
+        settings = RefineSettings(seed=seed) if steps is None else RefineSettings(steps=steps, seed=seed)
+        hs, summary = refine_handles(hs, canonical, settings)
         hs.meta["refine"] = summary
         before, after = summary["objective_before"], summary["objective_after"]
         note = "; nothing to refine" if before is None else (
