@@ -199,6 +199,7 @@ def test_ship_script_refuses_bad_sources_cleanly(toy, tmp_path, capsys, monkeypa
     for args, needle in (([toy["vae"], "--name", "v", "--category", "chair"], "only parsers ship"),
                          ([unfinished, "--name", "u", "--category", "chair"], "has not finished"),
                          ([toy["cuboid"], "--name", "toy-chair-cuboid", "--category", "chair"], "--overwrite"),
+                         ([toy["cuboid"], "--name", "second", "--category", "chair"], "already ships as toy-chair-cuboid"),
                          ([toy["cuboid"], "--name", "Bad Name", "--category", "chair"], "model name"),
                          ([tmp_path / "nothing", "--name", "n", "--category", "chair"], "checkpoint not found")):
         code, _, err = inproc(capsys, monkeypatch, toy["models"], *args, script=True)
@@ -211,6 +212,6 @@ def test_package_data_ships_every_model_file():
     patterns = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["shapehandles"]
     for rel in ("pretrained/any-name/weights.safetensors", "pretrained/any-name/MODEL_CARD.md"):
         assert any(fnmatch.fnmatch(rel, p) for p in patterns), rel
-    for f in PACKAGE.glob("*/*"):
+    for f in (f for card in PACKAGE.glob("*/MODEL_CARD.md") for f in card.parent.iterdir()):  # each model's files
         rel = f.relative_to(PACKAGE.parent).as_posix()
         assert any(fnmatch.fnmatch(rel, p) for p in patterns), f"{rel} is not in pyproject.toml's package-data"

@@ -18,7 +18,7 @@ import torch
 from shapehandles import atomic
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.models import checkpoint as ckpt_file
-from shapehandles.pretrained import CARD, HANDLES, WEIGHTS, ShippedModel, card_text, models_dir, read_card
+from shapehandles.pretrained import CARD, HANDLES, WEIGHTS, ShippedModel, card_text, models_dir, read_card, shipped
 from shapehandles.train.config import PRESETS, TrainConfig
 
 DTYPES = {"fp16": torch.float16, "fp32": torch.float32}
@@ -45,9 +45,13 @@ def ship(source: Path, name: str, category: str, notes: str = "", dtype: str = "
     state = json.loads(ck.meta.get("state", "{}"))
     if not state.get("complete"):
         raise ShapeHandlesError(f"{ck.path}: the run has not finished (step {state.get('step')}); ship a finished run")
-    dest = (models_dir() if root is None else Path(root)) / name
+    root = models_dir() if root is None else Path(root)
+    dest = root / name
     if dest.exists() and not overwrite:
         raise ShapeHandlesError(f"{dest} already holds a shipped model: pass --overwrite to replace it")
+    twin = [m.name for m in shipped(root) if (m.card["category"], m.card["handles"]) == (category, handles) and m.name != name]
+    if twin:  # parse --category / --handles must name one model
+        raise ShapeHandlesError(f"{category} / {handles} already ships as {twin[0]}: replace that one (--name {twin[0]} --overwrite)")
     config = TrainConfig.from_json(ck.config, where=str(ck.path))
     tensors = {k: (v.to(DTYPES[dtype]) if v.is_floating_point() else v).contiguous()
                for k, v in ck.tensors.items() if k.startswith("model/")}
