@@ -117,7 +117,10 @@ def test_training_fits_the_prior_to_the_training_codes(trained):
 
     sets = [load_handles(p) for p in sorted((data / "shapes").glob("*.json"))]
     codes = m.encode(sets).double()
-    torch.testing.assert_close(m.model.prior.means[0].double(), codes.mean(0), atol=1e-5, rtol=0)
+    prior = m.model.prior
+    assert int((prior.weights > 0).sum()) == 3  # 4 shapes fill at most 3 of the 10 components
+    centre = (prior.weights.double()[:, None] * prior.means.double()).sum(0)
+    torch.testing.assert_close(centre, codes.mean(0), atol=1e-5, rtol=0)  # EM's M-step keeps both moments
     cov = m.prior_covariance()
     want = np.cov(codes.numpy().T, bias=True) + 0.01 * np.eye(m.latent_dim)
     np.testing.assert_allclose(cov, want, atol=1e-5)

@@ -85,8 +85,11 @@ def training_codes(model: Any, sets: Sequence[HandleSet]) -> np.ndarray:
                            for s in progress(starts, "encode train split")])
 
 
-def evaluate(model: Any, reference: str | Path, n: int | None, split: str, points: int, seed: int) -> SampleEvaluation:
-    """Sample the VAE, score the samples against the split's shapes and compare the code spectra."""
+def evaluate(
+    model: Any, reference: str | Path, n: int | None, split: str, points: int, seed: int, prior: str = "auto"
+) -> SampleEvaluation:
+    """Sample the VAE from ``prior`` (see :func:`shapehandles.apps.sample`), score the samples against
+    the split's shapes and compare the code spectra."""
     from shapehandles.apps import sample
     from shapehandles.apps.latent import type_name
 
@@ -98,7 +101,7 @@ def evaluate(model: Any, reference: str | Path, n: int | None, split: str, point
     if len(train) < 2:
         raise ShapeHandlesError(f"{reference}: the code spectrum needs at least 2 shapes in split 'train', "
                                 f"found {len(train)}")
-    samples = sample(model, len(refs) if n is None else n, seed=seed)
+    samples = sample(model, len(refs) if n is None else n, seed=seed, prior=prior)
     ref_clouds = surface_clouds(refs, points, seed, 1, "reference surfaces")
     bare = [r.meta["id"] for r, c in zip(refs, ref_clouds) if len(c) == 0]
     if bare:
@@ -109,7 +112,7 @@ def evaluate(model: Any, reference: str | Path, n: int | None, split: str, point
     s = len(samples)
     scores = sm.sample_scores(d[:s, :s], d[s:, s:], d[:s, s:])
     code_ev = sm.code_spectrum(training_codes(model, train))
-    prior_ev = sm.spectrum(model.prior_covariance())
+    prior_ev = sm.spectrum(model.prior_covariance(prior))
     metrics = {
         **{k: (v if np.isfinite(v) else None) for k, v in scores.items()},  # MMD is inf when no sample has a surface
         "n_samples": s,
@@ -118,7 +121,7 @@ def evaluate(model: Any, reference: str | Path, n: int | None, split: str, point
         "points": points,
         "seed": seed,
         "split": split,
-        "prior": model.prior_name,
+        "prior": samples[0].meta["prior"],
         "spectrum": {"train_codes": len(train), "codes": sm.spectrum_summary(code_ev),
                      "prior": sm.spectrum_summary(prior_ev)},
         "seconds": round(time.perf_counter() - start, 2),

@@ -27,9 +27,9 @@ class ModelConfig:
     hidden: int = 256
     num_points: int = 1024
     """Points per input shape (parser); each shape's points are resampled to this many."""
-    prior_components: int = 1
+    prior_components: int = 10
     """VAE: Gaussian components of the sampling prior, fitted to the training codes when training
-    ends (0: sample the paper's N(0, I); docs/training.md, "The VAE's prior")."""
+    ends (ours; 0: sample the paper's N(0, I); docs/training.md, "The VAE's prior")."""
 
     def validate(self) -> "ModelConfig":
         """Raise one clear line for a value that cannot work."""

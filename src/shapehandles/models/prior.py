@@ -20,13 +20,11 @@ import math
 import torch
 from torch import nn
 
-DEFAULT_COMPONENTS = 1
-
 
 class CodePrior(nn.Module):
     """A ``K``-component Gaussian mixture over ``Z``-d codes; ``N(0, I)`` until :meth:`fit` runs."""
 
-    def __init__(self, dim: int, components: int = DEFAULT_COMPONENTS):
+    def __init__(self, dim: int, components: int):
         super().__init__()
         self.register_buffer("weights", torch.full((components,), 1.0 / components))
         self.register_buffer("means", torch.zeros(components, dim))

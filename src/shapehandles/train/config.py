@@ -30,6 +30,7 @@ from shapehandles.models.config import ModelConfig, legacy_fields
 
 Precision = Literal["auto", "bf16", "fp32"]  # see shapehandles.train.precision
 Schedule = Literal["alternating", "joint"]
+LrDecay = Literal["none", "cosine"]
 Objective = Literal["supervised", "unsupervised"]
 OBJECTIVES: tuple[str, ...] = ("supervised", "unsupervised")
 SECTIONS = ("model", "loss", "optim")
@@ -77,6 +78,9 @@ class OptimConfig:
     batch_size: int = 32
     """Shapes per process and iteration (the global batch is this times the world size)."""
     lr: float = 1e-3
+    lr_decay: LrDecay = "none"
+    """none: Adam at a constant --lr (the paper); cosine: each stage's rate falls from --lr to 0 on a
+    half cosine over its iterations (ours; docs/training.md, "The VAE's prior")."""
 
 
 @dataclass
@@ -126,6 +130,8 @@ class TrainConfig:
             raise ShapeHandlesError(
                 f"--batch-size must be at least 2 (batch norm needs two shapes), got {self.optim.batch_size}"
             )
+        if self.optim.lr_decay not in ("none", "cosine"):
+            raise ShapeHandlesError(f"unknown --lr-decay {self.optim.lr_decay!r}; use none or cosine")
         if not self.optim.lr > 0:
             raise ShapeHandlesError(f"--lr must be positive, got {self.optim.lr}")
         if self.loss.vae_c < 0 or self.loss.vae_lambda < 0:

@@ -14,6 +14,7 @@ bit-identical to an uninterrupted one on the same machine.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 from pathlib import Path
@@ -268,6 +269,9 @@ class Trainer:
             net = DDP(self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
         for it in range(start, per_stage):
             step = si * per_stage + it
+            if cfg.optim.lr_decay == "cosine":  # a function of the iteration alone: resumes exactly
+                for group in opt.param_groups:
+                    group["lr"] = cfg.optim.lr * 0.5 * (1 + math.cos(math.pi * it / per_stage))
             terms = self._forward(net, self.stream.batch(step, self.device), step)
             loss = self._loss(stage, terms)
             if not torch.isfinite(loss):

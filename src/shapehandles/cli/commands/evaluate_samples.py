@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -15,6 +15,7 @@ def main(
     split: str = "test",
     points: int = 1024,
     seed: int = 0,
+    prior: Literal["auto", "fitted", "standard"] = "auto",
     output: Annotated[Path | None, tyro.conf.arg(aliases=("-o",))] = None,
 ) -> None:
     """Print one JSON line of sample-quality metrics; with -o also write a report folder.
@@ -29,6 +30,7 @@ def main(
         split: the dataset split of the reference shapes (the held-out 'test' by default).
         points: surface samples per shape.
         seed: seed of the codes and of the surface samples.
+        prior: the codes' distribution, as for 'shapehandles sample' (auto: the fitted prior where the checkpoint has one).
         output: a folder for metrics.json, report.md, spectrum.png and samples.png (landing all together or not at all).
     """
     import json
@@ -57,7 +59,7 @@ def main(
     if model.kind != "vae":
         raise ShapeHandlesError(f"{checkpoint} is a {model.kind!r} model; evaluate-samples needs a 'vae' checkpoint "
                                 "(an auto-encoder has no prior to sample from)")
-    ev = evaluate(model, reference, n, split, points, seed)
+    ev = evaluate(model, reference, n, split, points, seed, prior)
     if output is not None:
         with results_folder(output, inputs=(checkpoint, reference)) as stage:
             write_report(stage, ev, {"checkpoint": str(checkpoint), "reference": str(reference)})
