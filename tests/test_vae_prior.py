@@ -170,3 +170,42 @@ def test_bad_prior_choices_are_refused(trained):
         TrainConfig().replace(prior_components=-1).validate()
     with pytest.raises(ShapeHandlesError, match="vae-regulariser"):
         TrainConfig().replace(vae_regulariser="kl").validate()
+
+
+def test_cosine_lr_decay_follows_the_iteration_and_resumes_exactly(tmp_path):
+    """--lr-decay cosine: the stage's rate is lr * (1 + cos(pi * it / n)) / 2, so a run stopped
+    mid-stage and resumed ends bit-identical to an uninterrupted one."""
+    from _train_fixtures import TINY
+    from shapehandles.train import Trainer, preset
+    from shapehandles.train import checkpoint as ckpt_io
+    from shapehandles.train.data import open_dataset
+
+    data = make_dataset(tmp_path / "data")
+    kw = {**TINY, "iterations": 10, "checkpoint_every": 3, "lr_decay": "cosine", "lr": 1e-3}
+
+    def trainer(out: Path, resume: bool = False) -> Trainer:
+        cfg = preset("cuboid-ae", data=data, out=out, **kw)
+        return Trainer(cfg, open_dataset(data, "train", "cuboid"), resume=resume, progress=False)
+
+    whole = trainer(tmp_path / "whole")
+    whole.run_stage(0)
+    opt = whole._last_opt
+    assert opt.param_groups[0]["lr"] == pytest.approx(1e-3 * 0.5 * (1 + math.cos(math.pi * 9 / 10)))
+    whole.run_stage(1)
+    cut = trainer(tmp_path / "cut")
+    batch = cut.stream.batch
+
+    def stop_at_step_7(step, device="cpu"):
+        if step == 7:
+            raise KeyboardInterrupt
+        return batch(step, device)
+
+    cut.stream.batch = stop_at_step_7
+    with pytest.raises(KeyboardInterrupt):
+        cut.run_stage(0)
+    assert ckpt_io.load(tmp_path / "cut").state.step == 6
+    trainer(tmp_path / "cut", resume=True).fit()
+    a, b = ckpt_io.load(tmp_path / "whole").model, ckpt_io.load(tmp_path / "cut").model
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ShapeHandlesError, match="lr-decay"):
+        TrainConfig().replace(lr_decay="step").validate()
