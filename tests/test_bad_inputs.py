@@ -129,6 +129,10 @@ CASES = [
 ]
 
 
+# Commands whose only bad input is not an argument, tested where that input is set up.
+ELSEWHERE = {"models": "test_pretrained.py::test_models_with_a_missing_models_folder_is_one_line ($SHAPEHANDLES_MODELS)"}
+
+
 @pytest.mark.parametrize("name,argv,needles,output", CASES, ids=[c[0] for c in CASES])
 def test_bad_input(files, capsys, name, argv, needles, output):
     d = files["good"].parent
@@ -152,6 +156,7 @@ def test_at_least_25_cases_cover_every_command():
 
     assert len(CASES) >= 25
     covered = {argv[0] for _, argv, _, _ in CASES}
+    covered |= ELSEWHERE.keys()
     missing = set(available_commands()) - covered
     assert not missing, f"no bad-input case for {sorted(missing)}"
 

@@ -215,3 +215,10 @@ def test_package_data_ships_every_model_file():
     for f in (f for card in PACKAGE.glob("*/MODEL_CARD.md") for f in card.parent.iterdir()):  # each model's files
         rel = f.relative_to(PACKAGE.parent).as_posix()
         assert any(fnmatch.fnmatch(rel, p) for p in patterns), f"{rel} is not in pyproject.toml's package-data"
+
+
+def test_models_with_a_missing_models_folder_is_one_line(capsys, monkeypatch, tmp_path):
+    """``models`` takes no input but ``$SHAPEHANDLES_MODELS``; a folder that is not there: one line, exit 2."""
+    code, out, err = inproc(capsys, monkeypatch, tmp_path / "nowhere", "models")
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert code == 2 and out == "" and len(lines) == 1 and "nowhere" in lines[0] and "Traceback" not in err
