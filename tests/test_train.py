@@ -135,8 +135,10 @@ def test_distributed_shards_are_disjoint_and_cover_the_epoch(data):
 
 def test_presets_are_the_papers_settings():
     p = PRESETS
-    assert set(p) == {"cuboid-parse", "spheremesh-parse", "cuboid-ae", "cuboid-vae", "ablation-joint", "ablation-l2",
-                      "unsupervised-cuboid", "unsupervised-superquadric"}  # the baselines: test_unsupervised_train.py
+    assert set(p) == {"cuboid-parse", "spheremesh-parse", "cuboid-ae", "cuboid-vae", "spheremesh-vae", "ablation-joint",
+                      "ablation-l2", "unsupervised-cuboid", "unsupervised-superquadric"}  # baselines: test_unsupervised_train.py
+    assert (p["spheremesh-vae"].model.kind, p["spheremesh-vae"].model.handle_type) == ("vae", "sphere_triangle")
+    assert (p["spheremesh-vae"].model.num_handles, p["spheremesh-vae"].model.latent_dim) == (50, 256)  # Fig. 1
     assert (p["cuboid-parse"].model.num_handles, p["spheremesh-parse"].model.num_handles) == (30, 50)
     assert p["spheremesh-parse"].model.handle_type == "sphere_triangle"
     assert [p[k].model.latent_dim for k in ("cuboid-parse", "cuboid-ae", "cuboid-vae")] == [1024, 512, 256]

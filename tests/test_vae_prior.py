@@ -209,3 +209,19 @@ def test_cosine_lr_decay_follows_the_iteration_and_resumes_exactly(tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in a)
     with pytest.raises(ShapeHandlesError, match="lr-decay"):
         TrainConfig().replace(lr_decay="step").validate()
+
+
+def test_a_spheremesh_vae_trains_fits_its_prior_and_samples_sphere_triangles(tmp_path):
+    from _train_fixtures import TINY
+    from shapehandles.train import preset, run
+
+    tri = [[[0.1, 0.1, 0.1, -0.5, 0, 0, 0.5, 0, 0, 0, 0.5, 0], [0.05, 0.05, 0.05, 0, -0.5, 0, 0, -0.2, 0.3, 0, -0.2, -0.3]],
+           [[0.2, 0.1, 0.1, 0, 0, 0, 0.6, 0.1, 0, 0.3, 0.4, 0]],
+           [[0.1, 0.2, 0.1, 0, 0.3, 0, -0.4, 0.1, 0, 0.2, -0.4, 0.1]]]
+    data = make_dataset(tmp_path / "data", shapes=tri, handle_type="sphere_triangle")
+    run(preset("spheremesh-vae", data=data, out=tmp_path / "run", **{**TINY, "iterations": 3, "batch_size": 3}),
+        progress=False)
+    m = load_checkpoint(tmp_path / "run", device="cpu")
+    assert (m.kind, m.handle_type.name, m.prior_name) == ("vae", "sphere_triangle", "fitted")
+    s = apps.sample(m, 2, seed=0)
+    assert s[0].type == "sphere_triangle" and s[0].params.shape == (TINY["num_handles"], 12)

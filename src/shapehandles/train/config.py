@@ -268,6 +268,9 @@ PRESETS: dict[str, TrainConfig] = {
     ),
     "cuboid-ae": _preset("cuboid-ae", kind="autoencoder", handle_type="cuboid", num_handles=30, latent_dim=512),
     "cuboid-vae": _preset("cuboid-vae", kind="vae", handle_type="cuboid", num_handles=30, latent_dim=256),
+    "spheremesh-vae": _preset(
+        "spheremesh-vae", kind="vae", handle_type="sphere_triangle", num_handles=50, latent_dim=256
+    ),
     "ablation-joint": _preset(
         "ablation-joint", kind="autoencoder", handle_type="cuboid", num_handles=30, latent_dim=512, schedule="joint"
     ),

@@ -1,7 +1,7 @@
 """Train a handle model from a preset: shapehandles train PRESET --data DIR -o RUN [--overrides]
 
 Presets (the paper's experiments): cuboid-parse, spheremesh-parse, cuboid-ae, cuboid-vae,
-ablation-joint, ablation-l2; the unsupervised baselines unsupervised-cuboid and
+spheremesh-vae (Fig. 1), ablation-joint, ablation-l2; the unsupervised baselines unsupervised-cuboid and
 unsupervised-superquadric (docs/training.md). Every config field is a flag (``shapehandles train cuboid-parse
 --help``). The run folder gets config.json, checkpoint.safetensors, metrics.jsonl and
 loss_curve.png; ``--resume`` continues from its checkpoint. A folder that already holds a
