@@ -24,6 +24,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -34,13 +36,12 @@ from shapehandles.eval import sample_metrics as sm
 from shapehandles.eval.report import machine
 from shapehandles.eval.sample_report import evaluate, split_sets, surface_clouds
 from shapehandles.inference import load_checkpoint
-from shapehandles.train import preset, run
 
 RESULTS = Path(__file__).parent / "results" / "vae_prior.md"
 VARIANTS = {
-    "before": dict(vae_regulariser="batch", prior_components=0),
-    "after": {},
-    "after + cosine": dict(lr_decay="cosine"),
+    "before": ["--vae-regulariser", "batch", "--prior-components", "0"],
+    "after": [],
+    "after + cosine": ["--lr-decay", "cosine"],
 }
 POINTS = 1024
 
@@ -48,9 +49,10 @@ POINTS = 1024
 def train(name: str, data: Path, work: Path, iterations: int) -> tuple[Path, float]:
     out = work / name.replace(" + ", "_")
     t0 = time.perf_counter()
-    if not (out / "checkpoint.safetensors").exists():
-        run(preset("cuboid-vae", data=data, out=out, iterations=iterations, **VARIANTS[name]), progress=False,
-            overwrite=True)
+    if not (out / "checkpoint.safetensors").exists():  # the CLI, as a user trains it (its thread setting included)
+        subprocess.run([sys.executable, "-m", "shapehandles.cli.main", "train", "--no-progress", "--overwrite",
+                        "cuboid-vae", "--data", str(data), "-o", str(out), "--iterations", str(iterations),
+                        *VARIANTS[name]], check=True)
     return out, time.perf_counter() - t0
 
 
