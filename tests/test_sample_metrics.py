@@ -170,3 +170,17 @@ def test_code_spectrum_recovers_a_sliver(rng):
     np.testing.assert_allclose(ev[:3], [4.0, 1.0, 0.25], rtol=0.08)
     assert ev[3] < 1e-12
     assert sm.spectrum_summary(ev)["dims_99"] == 3
+
+
+def test_chamfer_matrix_gives_torch_its_thread_count_back():
+    """numba's OpenMP layer starts the OpenMP runtime torch shares; left alone, torch then ran on every
+    core (one thread was set) and training after evaluate-samples in one process was 2-8x slower."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, torch; torch.set_num_threads(1); from shapehandles.eval import sample_metrics as sm; "
+            "sm.chamfer_matrix([np.random.default_rng(0).normal(size=(64, 3)) for _ in range(6)]); "
+            "print(torch.get_num_threads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "1"

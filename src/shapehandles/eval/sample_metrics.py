@@ -97,11 +97,15 @@ def chamfer_matrix(
         pb, nb = _packed(b)
         ia, ib = (g.ravel() for g in np.meshgrid(np.arange(len(a)), np.arange(len(b)), indexing="ij"))
     values = np.empty(len(ia), dtype=np.float64)
-    numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+    threads = torch.get_num_threads()
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     starts = range(0, len(ia), _PAIRS_PER_CALL)
-    for s in progress(starts) if progress else starts:
-        e = s + _PAIRS_PER_CALL
-        _chamfer_pairs(pa, na, pb, nb, ia[s:e], ib[s:e], values[s:e])
+    try:
+        for s in progress(starts) if progress else starts:
+            e = s + _PAIRS_PER_CALL
+            _chamfer_pairs(pa, na, pb, nb, ia[s:e], ib[s:e], values[s:e])
+    finally:  # numba's OpenMP layer starts the OpenMP runtime torch shares with all its threads: give torch its count back
+        torch.set_num_threads(threads)
     if b is not None:
         return values.reshape(len(a), len(b))
     out = np.zeros((len(a), len(a)))
