@@ -24,7 +24,7 @@ def app_figures(vae: Any, tests: list[HandleSet], out: Path, seed: int) -> dict[
     fig = atomic.ensure_writable_dir(out / "figures")
     samples = apps.sample(vae, 16, seed)
     write_app(out / "samples", samples, "sample", fig / "samples.png",
-              gallery.handles_grid(samples, cols=4, title="random samples z ~ N(0, I)"))
+              gallery.handles_grid(samples, cols=4, title=f"random samples z ~ {_prior_text(vae)}"))
 
     a, b = _two_different(tests)
     path = apps.interpolate(vae, a, b, steps=8)
@@ -93,6 +93,10 @@ def _one_per_category(paths: list[Path], n: int) -> list[Path]:
         (rest if cat in seen else first).append(p)
         seen.add(cat)
     return (first + rest)[:n]
+
+
+def _prior_text(vae: Any) -> str:
+    return "the fitted prior" if getattr(vae, "prior_name", "standard") == "fitted" else "N(0, I)"
 
 
 def _two_different(sets: list[HandleSet]) -> tuple[HandleSet, HandleSet]:
