@@ -1,0 +1,138 @@
+"""Table 1 on real meshes (#17): a parser's held-out parses, with and without ``--refine``, beside
+its supervision's own score on the same meshes and the paper's reported numbers.
+
+For every shape of ``--split`` (default ``test``) in a prepared dataset whose records name their
+mesh (``meta.source_path``: ``prepare coseg`` / ``psb`` / ``folder``), the mesh is parsed as
+``shapehandles parse`` does (10,000 surface samples, seed 0), then refined as ``parse --refine``
+does, and the parses and the dataset's own handle sets (the supervision) are scored against the
+meshes by ``shapehandles evaluate`` (protocol v1: IoU, Chamfer-L1, F-score@0.02). The model is a
+shipped one (``--model NAME``) or a checkpoint (``--checkpoint RUN``). Appends one section per run
+to ``benchmarks/results/table1.md`` (a rerun of the same model and data replaces its section).
+
+    .venv/bin/python benchmarks/exp_table1.py --data COSEG_DIR --model chair-cuboid [--work /tmp/table1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from shapehandles import atomic
+from shapehandles.eval.report import machine
+from shapehandles.handle_file import load_handles, save_handles
+from shapehandles.inference import load_checkpoint, read_points
+
+RESULTS = Path(__file__).parent / "results" / "table1.md"
+# The paper's Table 1 (as reported; PartNet / its own meshes and protocol, not ours).
+PAPER = {("chair", "cuboid"): 0.311, ("chair", "sphere_triangle"): 0.298, ("airplane", "sphere_triangle"): 0.307,
+         ("animal", "sphere_triangle"): 0.761}
+
+
+def held_out(data: Path, split: str) -> list[tuple[str, Path, Path]]:
+    """``(stem, handle file, mesh)`` of the split's records that name an existing mesh."""
+    out = []
+    for f in sorted((data / "shapes").glob("*.json")):
+        meta = load_handles(f).meta
+        mesh = Path(meta.get("source_path", ""))
+        if meta.get("split") == split and mesh.is_file():
+            out.append((f.stem, f, mesh))
+    return out
+
+
+def parse_all(model, shapes, work: Path, steps: int) -> dict[str, float]:
+    """Write the plain and the refined parse of every mesh; seconds per shape of each step."""
+    from shapehandles.apps.refine import RefineSettings, refine_handles
+    from shapehandles.data.meshes import normalise
+
+    t_parse = t_refine = 0.0
+    for stem, _, mesh in shapes:
+        t0 = time.perf_counter()
+        canonical, frame = normalise(read_points(mesh, num_samples=10_000, seed=0))
+        hs = model.parse_points(canonical, seed=0, normalize=False)
+        t1 = time.perf_counter()
+        refined, summary = refine_handles(hs, canonical, RefineSettings(steps=steps, seed=0))
+        t_parse, t_refine = t_parse + t1 - t0, t_refine + time.perf_counter() - t1
+        for name, h in (("parse", hs), ("refine", refined)):
+            h.frame = frame
+            save_handles(h, work / name / f"{stem}.json")
+    return {"parse": t_parse / len(shapes), "refine": t_refine / len(shapes)}
+
+
+def evaluate(pred: Path, gt: Path) -> dict[str, float]:
+    out = pred.parent / f"{pred.name}_report.json"
+    subprocess.run([sys.executable, "-m", "shapehandles.cli.main", "evaluate", "--pred", str(pred), "--gt", str(gt),
+                    "--out", str(out), "--quiet"], check=True, capture_output=True)
+    rows = json.loads(out.read_text())["rows"]
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("iou", "chamfer_l1", "fscore", "handles")}
+    return {**mean, "n": len(rows)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", type=Path, required=True)
+    who = ap.add_mutually_exclusive_group(required=True)
+    who.add_argument("--model", help="a shipped model (shapehandles models)")
+    who.add_argument("--checkpoint", type=Path)
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--steps", type=int, default=None, help="refine steps (default: parse --refine's)")
+    ap.add_argument("--work", type=Path, default=Path("/tmp/table1"))
+    args = ap.parse_args()
+    from shapehandles.apps.refine import RefineSettings
+    from shapehandles.pretrained import shipped
+
+    if args.model:
+        chosen = {m.name: m for m in shipped()}[args.model]
+        model, label = load_checkpoint(chosen.weights, device="cpu"), f"shipped `{args.model}`"
+    else:
+        model, label = load_checkpoint(args.checkpoint, device="cpu"), f"checkpoint `{args.checkpoint}`"
+    steps = RefineSettings().steps if args.steps is None else args.steps
+    shapes = held_out(args.data, args.split)
+    if not shapes:
+        raise SystemExit(f"{args.data}: no {args.split} records with a mesh (meta.source_path)")
+    work = args.work
+    shutil.rmtree(work, ignore_errors=True)
+    for sub in ("gt", "supervision"):
+        (work / sub).mkdir(parents=True)
+    for stem, f, mesh in shapes:
+        (work / "gt" / f"{stem}{mesh.suffix}").symlink_to(mesh)
+        shutil.copyfile(f, work / "supervision" / f"{stem}.json")
+    seconds = parse_all(model, shapes, work, steps)
+    scores = {name: evaluate(work / name, work / "gt") for name in ("parse", "refine", "supervision")}
+    category = load_handles(shapes[0][1]).meta.get("category", "?")
+    write_section(label, args, category, model.handle_type.name, steps, scores, seconds, len(shapes))
+
+
+def write_section(label, args, category, handle_type, steps, scores, seconds, n) -> None:
+    sup = scores["supervision"]["iou"]
+    head = f"## {category}, {handle_type}: {label} on `{args.data.name}` ({args.split}, {n} meshes)"
+    lines = [head, "",
+             f"`.venv/bin/python benchmarks/exp_table1.py --data {args.data} "
+             f"{'--model ' + args.model if args.model else '--checkpoint ' + str(args.checkpoint)}` ({machine()},"
+             f" load {os.getloadavg()[0]:.1f}). Protocol v1 against the meshes; Chamfer-L1 in the canonical frame"
+             " (radius 1).", "",
+             "| | IoU | Chamfer-L1 | F-score@0.02 | handles | s / shape | IoU / supervision's |",
+             "|---|---|---|---|---|---|---|"]
+    for name, text, sec in (("parse", "parse", seconds["parse"]), ("refine", f"parse --refine ({steps} steps)",
+                            seconds["parse"] + seconds["refine"]), ("supervision", "its supervision", None)):
+        s = scores[name]
+        lines.append(f"| {text} | {s['iou']:.3f} | {s['chamfer_l1']:.4f} | {s['fscore']:.3f} | {s['handles']:.1f}"
+                     f" | {'' if sec is None else f'{sec:.2f}'} | {s['iou'] / sup:.2f} |")
+    paper = PAPER.get((category, handle_type))
+    lines += ["", f"The paper's Table 1, as reported (its data and protocol): {paper if paper else 'none'}.", ""]
+    text = RESULTS.read_text() if RESULTS.exists() else "# Table 1 on real meshes\n\n"
+    text = re.sub(rf"{re.escape(head)}\n.*?(?=\n## |\Z)", "", text, flags=re.S).rstrip("\n") + "\n\n"
+    atomic.write_text(RESULTS, text + "\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
