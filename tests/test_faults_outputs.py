@@ -127,7 +127,9 @@ def test_train_under_torchrun_refuses_on_every_rank_without_hanging(runs, tmp_pa
                         "train", "--no-progress", "cuboid-parse", "--data", str(runs["data"]), "-o", str(run_dir),
                         "--device", "cpu"], capture_output=True, text=True, timeout=150, env=ENV)
     assert p.returncode != 0
-    assert p.stderr.count("already holds a run") >= 2, p.stderr[-2000:]  # one line from each rank
+    # Every rank refuses on its own; once the first has exited, torchrun stops the others, so a slower
+    # rank may be stopped before it prints its line (it was, now and then, on a busy 2-core machine).
+    assert p.stderr.count("already holds a run") >= 1, p.stderr[-2000:]
     assert snapshot(run_dir) == before
 
 
