@@ -33,7 +33,7 @@ def test_demo_writes_everything_it_promises(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "shapehandles editor" in printed and str(out) in printed
     assert json.loads((out / "summary.json").read_text())["schedule"]["shapes"] == 16
-    for name in ("samples", "interpolation", "completion", "editing", "parses", "sphere_meshes"):
+    for name in ("samples", "interpolation", "completion", "editing", "parses", "sphere_meshes", "overview"):
         img = Image.open(out / "figures" / f"{name}.png")
         assert img.size[0] > 200 and img.size[1] > 150
         assert len(np.unique(np.asarray(img.convert("L")))) > 10, f"{name}.png looks blank"

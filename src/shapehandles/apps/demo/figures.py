@@ -85,6 +85,31 @@ def data_figures(parser_dir: Path, gt_dir: Path, sph: Path, out: Path) -> dict[s
     return written
 
 
+def overview_figure(pics: dict[str, Path], out: Path) -> dict[str, Path]:
+    """The README's picture: the sample gallery on the left; the edit, the parses and the
+    sphere-meshes stacked on the right (each scaled to the column's width; missing ones left out)."""
+    from PIL import Image
+
+    from shapehandles.apps.outputs import write_figure
+
+    names = ("editing.png", "parses.png", "sphere_meshes.png")
+    right = [Image.open(p).convert("RGB") for p in pics.values() if p.name in names]
+    left = [Image.open(p).convert("RGB") for p in pics.values() if p.name == "samples.png"]
+    if not left or not right:
+        return {}
+    width = max(im.width for im in right)
+    right = [im.resize((width, round(im.height * width / im.width))) for im in right]
+    height = sum(im.height for im in right)
+    gallery = left[0].resize((round(left[0].width * height / left[0].height), height))
+    canvas = Image.new("RGB", (gallery.width + width, height), "white")
+    canvas.paste(gallery, (0, 0))
+    y = 0
+    for im in right:
+        canvas.paste(im, (gallery.width, y))
+        y += im.height
+    return {"overview (the README's picture)": write_figure(out / "figures" / "overview.png", np.asarray(canvas))}
+
+
 def _one_per_category(paths: list[Path], n: int) -> list[Path]:
     """Up to ``n`` files, one per category first (ids look like ``procedural_<category>_<k>``)."""
     seen, first, rest = set(), [], []

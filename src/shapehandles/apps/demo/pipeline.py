@@ -79,7 +79,7 @@ def _last_step(metrics: Path) -> int:
 def run(cfg: DemoConfig) -> dict[str, Any]:
     """The whole demo; returns the summary also written to ``OUTPUT/summary.json``."""
     from shapehandles.apps.demo.evaluation import evaluate_parser, test_records
-    from shapehandles.apps.demo.figures import app_figures, data_figures
+    from shapehandles.apps.demo.figures import app_figures, data_figures, overview_figure
     from shapehandles.apps.outputs import load_model
     from shapehandles.data.prepare import list_source
     from shapehandles.data.sources import get_source
@@ -100,6 +100,7 @@ def run(cfg: DemoConfig) -> dict[str, Any]:
     say("4/5 sampling, interpolating, completing and editing with the VAE")
     pics = app_figures(load_model(vae_ckpt, "the demo"), tests, out, cfg.seed)
     pics.update(data_figures(out / "parses", out / "eval" / "gt", sph, out))
+    pics.update(overview_figure(pics, out))
     say("5/5 exporting meshes and writing the summary")
     glb = atomic.ensure_writable_dir(out / "exports")
     for p in sorted((out / "parses").glob("*.json"))[:8]:
