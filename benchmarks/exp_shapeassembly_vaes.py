@@ -19,7 +19,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from shapehandles import atomic
@@ -38,18 +37,16 @@ def cli(*args: str) -> str:
 
 def one(cat: str, root: Path, work: Path, iterations: int) -> dict:
     data, run, report = work / f"sa_{cat}", work / f"sa_vae_{cat}", work / f"sa_eval_{cat}"
-    t0 = time.perf_counter()
     cli("prepare", "shapeassembly", "--root", str(root), "--categories", cat, "-o", str(data), "--quiet")
-    t1 = time.perf_counter()
     if not (run / "checkpoint.safetensors").exists():
         cli("train", "--no-progress", "cuboid-vae", "--data", str(data), "-o", str(run), "--iterations", str(iterations))
-    t2 = time.perf_counter()
     if not (report / "metrics.json").exists():
         cli("evaluate-samples", "--checkpoint", str(run), "--reference", str(data), "--split", "val", "-o", str(report))
     metrics = json.loads((report / "metrics.json").read_text())
     shutil.copyfile(report / "samples.png", ROOT / "docs" / "figures" / f"shapeassembly_samples_{cat}.png")
     manifest = json.loads((data / "manifest.json").read_text())
-    return {**metrics, "by_split": manifest["by_split"], "seconds": (t1 - t0, t2 - t1, time.perf_counter() - t2)}
+    log = (run / "metrics.jsonl").read_text().splitlines()
+    return {**metrics, "by_split": manifest["by_split"], "train_s": json.loads(log[-1])["time_s"]}
 
 
 def main() -> None:
@@ -63,13 +60,13 @@ def main() -> None:
              f"`.venv/bin/python benchmarks/exp_shapeassembly_vaes.py --work {args.work}` ({machine()}, load "
              f"{os.getloadavg()[0]:.1f}; other jobs shared the machine, so times are upper bounds). `cuboid-vae`, 2 x "
              f"{args.iterations} iterations, the default (unbiased) regulariser and fitted prior; reference: PartNet's "
-             "val split; 1,024 union-surface points a shape; MMD-CD in 1e-3. 1-NNA: 0.5 is ideal. Times: a step "
-             "that was reused from `--work` shows its reuse time, not its first run.", "",
+             "val split; 1,024 union-surface points a shape; MMD-CD in 1e-3. 1-NNA: 0.5 is ideal. Times "
+             "(training: from its metrics log; evaluation: its report's) are those of the first run.", "",
              "| category | train / val shapes | 1-NNA-CD | COV-CD | MMD-CD | empty samples | codes: trace/Z, dims for 90% |"
-             " prepare / train / evaluate s |", "|---|---|---|---|---|---|---|---|"]
+             " train / evaluate s |", "|---|---|---|---|---|---|---|---|"]
     for cat, m in rows.items():
         c = m["spectrum"]["codes"]
-        s = " / ".join(f"{x:.0f}" for x in m["seconds"])
+        s = f"{m['train_s']:.0f} / {m['seconds']:.0f}"
         lines.append(f"| {cat} | {m['by_split'].get('train', 0)} / {m['by_split'].get('val', 0)} | {m['nna_cd']:.3f} |"
                      f" {m['cov_cd']:.3f} | {1e3 * m['mmd_cd']:.2f} | {m['empty_samples']} |"
                      f" {c['trace_per_dim']:.3f}, {c['dims_90']} | {s} |")
