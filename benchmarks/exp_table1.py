@@ -43,7 +43,7 @@ def held_out(data: Path, split: str) -> list[tuple[str, Path, Path]]:
     for f in sorted((data / "shapes").glob("*.json")):
         meta = load_handles(f).meta
         mesh = Path(meta.get("source_path", ""))
-        if meta.get("split") == split and mesh.is_file():
+        if split in ("all", meta.get("split")) and mesh.is_file():
             out.append((f.stem, f, mesh))
     return out
 
@@ -82,7 +82,7 @@ def main() -> None:
     who = ap.add_mutually_exclusive_group(required=True)
     who.add_argument("--model", help="a shipped model (shapehandles models)")
     who.add_argument("--checkpoint", type=Path)
-    ap.add_argument("--split", default="test")
+    ap.add_argument("--split", default="test", help="the held-out split; 'all' for a dataset the model never saw")
     ap.add_argument("--steps", type=int, default=None, help="refine steps (default: parse --refine's)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/table1"))
     args = ap.parse_args()
