@@ -208,7 +208,9 @@ def test_iou_and_evaluate_across_rotated_frames(chairs, capsys, tmp_path):
     assert scores["up"] == pytest.approx(scores["same"], abs=1e-6)
     assert scores["reframed"] == pytest.approx(scores["same"], abs=0.03)
     cli_ok(capsys, "evaluate", "--pred", tmp_path / "z.json", "--gt", chairs["z"], "--up", "z", "-o", tmp_path / "r.json", "--quiet")
-    assert json.loads((tmp_path / "r.json").read_text())["rows"][0]["iou"] == pytest.approx(scores["same"], abs=1e-6)
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["rows"][0]["iou"] == pytest.approx(scores["same"], abs=1e-6)
+    assert report["up"] == "z"  # the report says which up axis its scores used
 
 
 @pytest.mark.parametrize("type_name", ["cuboid", "sphere_triangle", "superquadric"])

@@ -86,8 +86,10 @@ def build_report(
     unmatched_gt: list[str],
     protocol: Protocol = PROTOCOL,
     failed: list[dict[str, str]] | None = None,
+    up: str = "y",
 ) -> dict[str, Any]:
-    """The report; ``failed`` lists the pairs that could not be scored (id, files, error)."""
+    """The report; ``failed`` lists the pairs that could not be scored (id, files, error); ``up``
+    is the ground-truth meshes' up axis the scores were computed with (``--up``)."""
     return clean_json(
         {
             "protocol": {"name": protocol.name(), **protocol.__dict__},
@@ -95,6 +97,7 @@ def build_report(
             "units": "canonical frame (bounding-box centred, farthest vertex at distance 1); Chamfer-L2 is squared",
             "pred": pred,
             "gt": gt,
+            "up": up,
             "unmatched_gt": unmatched_gt,
             "failed": failed or [],
             "categories": summarise(rows),

@@ -48,7 +48,7 @@ def main(
         output_file(out, (".json",), inputs=(pred, gt))
         output_file(out.with_suffix(".md"), (".md",), inputs=(pred, gt))
     rows, pairing = evaluate(pred, gt, progress=not quiet, keep_going=True, up=up)
-    report = build_report(rows, str(pred), str(gt), pairing.unmatched_gt, failed=pairing.failed)
+    report = build_report(rows, str(pred), str(gt), pairing.unmatched_gt, failed=pairing.failed, up=up)
     if pairing.unmatched_gt and not quiet:
         print(f"note: {len(pairing.unmatched_gt)} ground-truth shape(s) have no prediction and were not scored", file=sys.stderr)
     if out is not None:
