@@ -129,15 +129,19 @@ class LoadedModel:
         prior = getattr(self.model, "prior", None)
         return "fitted" if prior is not None and prior.is_fitted else "standard"
 
-    def sample_codes(self, n: int, seed: int = 0, temperature: float = 1.0, prior: str = "auto") -> torch.Tensor:
-        """``(n, Z)`` codes from the prior (``auto``: the fitted one if the checkpoint has it, else
-        ``standard``), on the model's device; the same seed gives the same codes."""
+    def resolve_prior(self, prior: str = "auto") -> str:
+        """The prior a request names: ``fitted`` or ``standard`` (``auto``: fitted where there is one)."""
         if prior not in ("auto", "fitted", "standard"):
             raise ShapeHandlesError(f"unknown prior {prior!r}; use auto, fitted or standard")
         if prior == "fitted" and self.prior_name != "fitted":
             raise ShapeHandlesError(f"{self.path}: this checkpoint has no fitted prior; use --prior standard")
+        return self.prior_name if prior == "auto" else prior
+
+    def sample_codes(self, n: int, seed: int = 0, temperature: float = 1.0, prior: str = "auto") -> torch.Tensor:
+        """``(n, Z)`` codes from :meth:`resolve_prior`'s prior, on the model's device; the same seed
+        gives the same codes."""
         g = torch.Generator().manual_seed(int(seed))
-        if prior == "standard" or self.prior_name == "standard":
+        if self.resolve_prior(prior) == "standard":
             z = temperature * torch.randn(n, self.latent_dim, generator=g)
         else:
             z = self.model.prior.sample(n, g, temperature)
@@ -145,9 +149,8 @@ class LoadedModel:
 
     def prior_covariance(self, prior: str = "auto") -> np.ndarray:
         """``(Z, Z)`` covariance of the codes :meth:`sample_codes` draws (at temperature 1)."""
-        if prior == "standard" or (prior == "auto" and self.prior_name == "standard"):
+        if self.resolve_prior(prior) == "standard":
             return np.eye(self.latent_dim)
-        self.sample_codes(1, prior=prior)  # the same checks
         return self.model.prior.covariance().cpu().numpy()
 
     def sample(self, n: int, seed: int = 0) -> list[HandleSet]:

@@ -26,7 +26,7 @@ def sample(model: Any, n: int = 16, seed: int = 0, temperature: float = 1.0, pri
     if not temperature > 0:
         raise ShapeHandlesError(f"--temperature must be positive, got {temperature}")
     z = codes_from_prior(model, n, seed, temperature, prior)
-    used = model.prior_name if prior == "auto" else prior
+    used = model.resolve_prior(prior)
     with torch.no_grad():
         params, existence = model.decode(z)
     metas = [{"app": "sample", "seed": int(seed), "index": i, "temperature": float(temperature), "prior": used}
