@@ -217,6 +217,17 @@ def test_folder_source_finds_meshes_and_sidecar_segmentations(tmp_path):
     assert list(np.unique(load_shape(items[1]).labels)) == [0, 1]
 
 
+def test_folder_source_follows_symlinked_class_folders_once(tmp_path):
+    store, root = tmp_path / "store" / "Jet", tmp_path / "root"
+    store.mkdir(parents=True)
+    root.mkdir()
+    trimesh.creation.box().export(store / "a.obj")
+    (root / "Jet").symlink_to(store, target_is_directory=True)
+    (root / "Jet" / "loop").symlink_to(root, target_is_directory=True)  # a cycle must end
+    items = folder.list_items(root)
+    assert [(i.id, i.category) for i in items] == [("Jet__a", "airplane")]
+
+
 # --- procedural --------------------------------------------------------------------------
 
 

@@ -11,6 +11,7 @@ folders are skipped. No official split.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from shapehandles.data.cuboids import read_seg
@@ -51,7 +52,7 @@ def list_items(root: Path, category: str | None = None, category_map: str | None
     mapping = parse_category_map(category_map) if category_map is not None else None
     if not root.is_dir():
         raise ShapeHandlesError(f"mesh folder not found: {root}")
-    files = sorted(p for p in root.rglob("*")
+    files = sorted(p for p in _walk(root)
                    if p.suffix.lower() in MESH_SUFFIXES and not is_hidden(p.relative_to(root)) and p.is_file())
     if not files:
         raise ShapeHandlesError(f"{root}: no mesh files ({', '.join(MESH_SUFFIXES)})")
@@ -68,6 +69,20 @@ def list_items(root: Path, category: str | None = None, category_map: str | None
         cat = category or ((mapping or {}).get(cls, cls) if cls is not None else FLAT)
         items.append(Item(sid, cat, NAME, str(p), source_class=cls))
     return items
+
+
+def _walk(root: Path) -> list[Path]:
+    """Every file under ``root``, following symlinked folders (a class folder linked in from
+    elsewhere counts as its own), each real folder once so a link cycle ends."""
+    out, seen = [], set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
+        out += [Path(dirpath) / f for f in filenames]
+    return out
 
 
 def load(item: Item) -> Shape:
