@@ -56,7 +56,8 @@ def test_version_1_config_reads_as_the_nested_one():
     newer = ("backend", "augment_rotate", "augment_mirror", "coverage", "objective", "parsimony", "samples_per_face",
              "vae_regulariser", "prior_components", "lr_decay")  # fields added since; augmentation reads as off
     assert not c.augment_rotate and not c.augment_mirror and c.loss.coverage == "paper"
-    assert {k: v for k, v in c.flat().items() if k not in newer} == {k: v for k, v in flat.items() if k != "fused_loss"}
+    assert {k: v for k, v in c.flat().items() if k not in newer} == {  # one --data folder then, a list now
+        **{k: v for k, v in flat.items() if k != "fused_loss"}, "data": [flat["data"]]}
     flat.update(fused_loss=False)
     del flat["precision"]  # configs from before mixed precision trained in fp32
     old = TrainConfig.from_json(flat)
@@ -81,7 +82,7 @@ def test_version_2_round_trips(tmp_path):
 
 def test_flat_overrides_reach_their_section_and_copy_the_preset():
     cfg = preset("cuboid-ae", num_handles=7, lr=0.5, probes_per_axis=3, data=Path("d"))
-    assert (cfg.model.num_handles, cfg.optim.lr, cfg.loss.probes_per_axis, cfg.data) == (7, 0.5, 3, Path("d"))
+    assert (cfg.model.num_handles, cfg.optim.lr, cfg.loss.probes_per_axis, cfg.data) == (7, 0.5, 3, (Path("d"),))
     assert PRESETS["cuboid-ae"].model.num_handles == 30 and cfg.model is not PRESETS["cuboid-ae"].model
     with pytest.raises(Exception, match="unknown config field 'fused_loss'"):
         preset("cuboid-ae", fused_loss=True)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -61,38 +62,38 @@ def apply_map(points: torch.Tensor, params: torch.Tensor, handle_type: str, m: t
 
 
 class HandleDataset(Dataset):
-    """Shapes of one split of a prepared folder ``root`` (``root/shapes/<id>.json`` + ``.points.npy``)."""
+    """Shapes of one split of a prepared folder ``root`` (``root/shapes/<id>.json`` + ``.points.npy``),
+    or of several: their records in folder order, one handle type, shape ids unique across them."""
 
-    def __init__(self, root: str | os.PathLike, split: str = "train", augment: bool = False) -> None:
+    def __init__(
+        self, root: str | os.PathLike | Sequence[str | os.PathLike], split: str = "train", augment: bool = False
+    ) -> None:
         if split not in SPLITS:
             raise ShapeHandlesError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
-        self.root = Path(root)
-        shapes = self.root / "shapes"
-        if not shapes.is_dir():
-            raise ShapeHandlesError(f"not a prepared dataset (no shapes/ folder): {self.root}")
+        one = isinstance(root, (str, os.PathLike))
+        self.roots: tuple[Path, ...] = (Path(root),) if one else tuple(Path(r) for r in root)
+        if not self.roots:
+            raise ShapeHandlesError("no prepared dataset folder given")
         self.split, self.augment = split, augment
         self.records: list[dict[str, Any]] = []
-        types = set()
-        for f in sorted(shapes.glob("*.json")):
-            if f.name.startswith("."):  # a temporary file of an interrupted write
-                continue
-            hs = load_handles(f)
-            rec_split = hs.meta.get("split")
-            if split != "all" and rec_split != split:
-                continue
-            keep = hs.existence > EXISTS
-            types.add(hs.type)
-            self.records.append({
-                "id": str(hs.meta.get("id", f.stem)),
-                "category": str(hs.meta.get("category", "")),
-                "params": torch.as_tensor(hs.params[keep], dtype=torch.float32),
-                "points_file": f.with_name(f.name[: -len(".json")] + ".points.npy"),
-            })
-        if not self.records:
-            raise ShapeHandlesError(f"{self.root}: no prepared shapes in split {split!r}")
-        if len(types) > 1:
-            raise ShapeHandlesError(f"{self.root}: records mix handle types {sorted(types)}")
-        self.handle_type: str = types.pop()
+        first: dict[str, Path] = {}  # shape id -> the folder that holds it
+        for k, folder in enumerate(self.roots):
+            handle_type, records = _read_split(folder, split)
+            if k == 0:
+                self.handle_type: str = handle_type
+            elif handle_type != self.handle_type:
+                raise ShapeHandlesError(
+                    f"{folder} holds {handle_type} handles but {self.roots[0]} holds {self.handle_type}:"
+                    " train on folders of one handle type"
+                )
+            for rec in records:
+                if rec["id"] in first:
+                    raise ShapeHandlesError(
+                        f"shape id {rec['id']!r} is in both {first[rec['id']]} and {folder}:"
+                        " ids must be unique across folders"
+                    )
+            first.update({rec["id"]: folder for rec in records})
+            self.records += records
         if augment:
             check_augmentable(self.handle_type)
 
@@ -113,6 +114,34 @@ class HandleDataset(Dataset):
             angle = float(torch.rand(()) * 2 * math.pi)
             points, params = apply_map(points, params, self.handle_type, rotation_y(angle, torch.float64))
         return {"points": points, "params": params.clone(), "id": rec["id"], "category": rec["category"]}
+
+
+def _read_split(root: Path, split: str) -> tuple[str, list[dict[str, Any]]]:
+    """The handle type and the records of ``split`` in one prepared folder (sorted by file name)."""
+    shapes = root / "shapes"
+    if not shapes.is_dir():
+        raise ShapeHandlesError(f"not a prepared dataset (no shapes/ folder): {root}")
+    records: list[dict[str, Any]] = []
+    types = set()
+    for f in sorted(shapes.glob("*.json")):
+        if f.name.startswith("."):  # a temporary file of an interrupted write
+            continue
+        hs = load_handles(f)
+        if split != "all" and hs.meta.get("split") != split:
+            continue
+        keep = hs.existence > EXISTS
+        types.add(hs.type)
+        records.append({
+            "id": str(hs.meta.get("id", f.stem)),
+            "category": str(hs.meta.get("category", "")),
+            "params": torch.as_tensor(hs.params[keep], dtype=torch.float32),
+            "points_file": f.with_name(f.name[: -len(".json")] + ".points.npy"),
+        })
+    if not records:
+        raise ShapeHandlesError(f"{root}: no prepared shapes in split {split!r}")
+    if len(types) > 1:
+        raise ShapeHandlesError(f"{root}: records mix handle types {sorted(types)}")
+    return types.pop(), records
 
 
 def check_augmentable(handle_type: str) -> None:

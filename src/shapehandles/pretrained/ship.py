@@ -58,7 +58,7 @@ def ship(source: Path, name: str, category: str, notes: str = "", dtype: str = "
     fields = {
         "name": name, "category": category, "handles": handles, "handle_type": model.handle_type,
         "num_handles": model.num_handles, "num_points": model.num_points, "latent_dim": model.latent_dim,
-        "dtype": dtype, "data": str(config.data), "split": config.split, "schedule": schedule(config),
+        "dtype": dtype, "data": " ".join(map(str, config.data)), "split": config.split, "schedule": schedule(config),
         "steps_trained": state.get("step"), "command": command(config), "licence": FILL,
         "iou": None, "chamfer_l1": None, "fscore": None, "measured_on": FILL,
     }
@@ -86,6 +86,8 @@ def command(config: TrainConfig) -> str:
         flag = "--" + key.replace("_", "-")
         if isinstance(value, bool):
             words.append(flag if value else f"--no-{key.replace('_', '-')}")
+        elif isinstance(value, list):  # --data A B
+            words += [flag, *map(str, value)]
         else:
             words += [flag, str(value)]
     return " ".join(words + ["-o", "RUN"])

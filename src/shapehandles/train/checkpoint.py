@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,8 +54,8 @@ class Checkpoint:
     path: Path
 
 
-def check_run_folder(out: Path, data: Path | None, resume: bool, overwrite: bool) -> None:
-    """Refuse to start a run that would silently replace another one, or write into its dataset.
+def check_run_folder(out: Path, data: Sequence[Path], resume: bool, overwrite: bool) -> None:
+    """Refuse to start a run that would silently replace another one, or write into one of its dataset folders.
 
     A folder holding a checkpoint is continued (``resume``) or replaced (``overwrite``), never
     replaced by default. It reads files only, so every rank can call it before the process
@@ -64,8 +65,9 @@ def check_run_folder(out: Path, data: Path | None, resume: bool, overwrite: bool
 
     if resume and overwrite:
         raise ShapeHandlesError("--resume continues the run in the folder and --overwrite replaces it: give one")
-    if data is not None and same_path(out, data):
-        raise ShapeHandlesError(f"run folder {out} is the dataset folder --data {data}: choose another -o")
+    for folder in data:
+        if same_path(out, folder):
+            raise ShapeHandlesError(f"run folder {out} is the dataset folder --data {folder}: choose another -o")
     ckpt = Path(out) / FILENAME
     if not resume and not overwrite and ckpt.exists():
         raise ShapeHandlesError(

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -92,8 +94,9 @@ class TrainConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
 
-    data: Path | None = None
-    """Prepared dataset folder (``shapehandles prepare``)."""
+    data: tuple[Path, ...] = ()
+    """Prepared dataset folder(s) (``shapehandles prepare``): ``--data A [B ...]``; several train on
+    their union (one handle type, shape ids unique across them)."""
     split: str = "train"
     out: Annotated[Path | None, tyro.conf.arg(aliases=("-o",))] = None
     """Run folder: config, checkpoint, metrics and loss curve go here."""
@@ -109,6 +112,10 @@ class TrainConfig:
     """Turn each training shape (points and handles) by a random angle about the up axis +Y (ours; the paper has none)."""
     augment_mirror: bool = False
     """Mirror each training shape across the x = 0 plane half the time (ours; the paper has none)."""
+
+    def __post_init__(self) -> None:
+        """One folder given as a plain path (``TrainConfig(data=path)``) becomes a 1-tuple."""
+        self.data = data_folders(self.data)
 
     def validate(self) -> "TrainConfig":
         """Raise one clear line for a value that cannot work."""
@@ -191,14 +198,15 @@ class TrainConfig:
 
     def to_json(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
-        for k in ("data", "out"):
-            out[k] = None if out[k] is None else str(out[k])
+        out["data"] = [str(d) for d in self.data]
+        out["out"] = None if self.out is None else str(self.out)
         return out
 
     @classmethod
     def from_json(cls, obj: dict[str, Any], where: str = "config") -> "TrainConfig":
         """A config from ``to_json``'s nested form, or from the flat form of configs and checkpoints
-        written before the sections (``fused_loss``: true is backend ``fused``, false ``auto``)."""
+        written before the sections (``fused_loss``: true is backend ``fused``, false ``auto``); a
+        ``data`` of one folder or null (before several folders) reads as a 1-tuple or none."""
         if not isinstance(obj, dict):
             raise ShapeHandlesError(f"{where}: bad config (not a JSON object)")
         if not any(s in obj for s in SECTIONS):
@@ -221,15 +229,24 @@ class TrainConfig:
                 if bad:
                     raise ShapeHandlesError(f"{where}: unknown config field(s) {', '.join(bad)}")
                 kw[s] = part(**sub)
-            for k in ("data", "out"):
-                if kw.get(k) is not None:
-                    kw[k] = Path(kw[k])
-            return cls(**kw).validate()
+            if kw.get("out") is not None:
+                kw["out"] = Path(kw["out"])
+            return cls(**kw).validate()  # data: __post_init__ (one folder or null in configs written before)
         except TypeError as e:
             raise ShapeHandlesError(f"{where}: bad config ({e})") from None
 
     def dumps(self) -> str:
         return json.dumps(self.to_json(), indent=1, sort_keys=True) + "\n"
+
+
+def data_folders(data: str | os.PathLike | Iterable[str | os.PathLike] | None) -> tuple[Path, ...]:
+    """``--data`` as a tuple of folders: a single path (the form before several folders) is a 1-tuple,
+    None none, so ``TrainConfig(data=path)`` and old configs' ``"data": "path"`` / ``null`` still read."""
+    if data is None:
+        return ()
+    if isinstance(data, (str, os.PathLike)):
+        return (Path(data),)
+    return tuple(Path(d) for d in data)
 
 
 _PARTS: dict[str, type] = {"model": ModelConfig, "loss": LossConfig, "optim": OptimConfig}

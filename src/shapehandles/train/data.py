@@ -20,6 +20,7 @@ import torch
 
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handles import HandleType
+from shapehandles.train.config import data_folders
 
 
 class ShapeDataset(Protocol):
@@ -32,19 +33,22 @@ class ShapeDataset(Protocol):
     def __getitem__(self, i: int) -> dict[str, Any]: ...
 
 
-def open_dataset(root, split: str, handle_type: str | None) -> ShapeDataset:
-    """The prepared dataset at ``root``, checked to hold shapes and ``handle_type`` handles (None: any)."""
+def open_dataset(roots, split: str, handle_type: str | None) -> ShapeDataset:
+    """The prepared dataset at ``roots`` (one folder or several: their union), checked to hold shapes
+    and ``handle_type`` handles (None: any)."""
     from shapehandles.data.handle_dataset import HandleDataset
 
-    if root is None:
+    folders = data_folders(roots)
+    if not folders:
         raise ShapeHandlesError("no dataset given: pass --data DIR (a folder made by 'shapehandles prepare')")
-    ds = HandleDataset(root, split)
+    ds = HandleDataset(folders, split)
+    named = " ".join(map(str, folders))
     if handle_type is not None and type_name(ds) != handle_type:
         raise ShapeHandlesError(
-            f"dataset {root} holds {type_name(ds)} handles but the config trains {handle_type} (--handle-type)"
+            f"dataset {named} holds {type_name(ds)} handles but the config trains {handle_type} (--handle-type)"
         )
     if len(ds) == 0:
-        raise ShapeHandlesError(f"dataset {root} has no shapes in split {split!r}")
+        raise ShapeHandlesError(f"dataset {named} has no shapes in split {split!r}")
     return ds
 
 
