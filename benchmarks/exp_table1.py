@@ -1,15 +1,17 @@
 """Table 1 on real meshes (#17): a parser's held-out parses, with and without ``--refine``, beside
 its supervision's own score on the same meshes and the paper's reported numbers.
 
-For every shape of ``--split`` (default ``test``) in a prepared dataset whose records name their
-mesh (``meta.source_path``: ``prepare coseg`` / ``psb`` / ``folder``), the mesh is parsed as
-``shapehandles parse`` does (10,000 surface samples, seed 0), then refined as ``parse --refine``
-does, and the parses and the dataset's own handle sets (the supervision) are scored against the
+For every shape of ``--split`` (default ``test``; ``heldout`` is val and test, both never trained
+on) in one or more prepared datasets whose records name their mesh (``meta.source_path``: ``prepare
+coseg`` / ``psb`` / ``folder``), the mesh is parsed as ``shapehandles parse --up U`` does (10,000
+surface samples, seed 0; ``--up record``, the default, turns it as its record was prepared, so the
+parser sees the supervision's orientation; ``--up auto`` is what a user without that knowledge
+gets), then refined as ``parse --refine`` does, and the parses and the dataset's own handle sets (the supervision) are scored against the
 meshes by ``shapehandles evaluate`` (protocol v1: IoU, Chamfer-L1, F-score@0.02). The model is a
 shipped one (``--model NAME``) or a checkpoint (``--checkpoint RUN``). Appends one section per run
 to ``benchmarks/results/table1.md`` (a rerun of the same model and data replaces its section).
 
-    .venv/bin/python benchmarks/exp_table1.py --data COSEG_DIR --model chair-cuboid [--work /tmp/table1]
+    .venv/bin/python benchmarks/exp_table1.py --data COSEG_DIR --model chair-cuboid [--up auto] [--work /tmp/table1]
 """
 
 from __future__ import annotations
@@ -30,11 +32,15 @@ from shapehandles import atomic
 from shapehandles.eval.report import machine
 from shapehandles.handle_file import load_handles, save_handles
 from shapehandles.inference import load_checkpoint, read_points
+from shapehandles.up_axis import UP_CHOICES
 
 RESULTS = Path(__file__).parent / "results" / "table1.md"
 # The paper's Table 1 (as reported; PartNet / its own meshes and protocol, not ours).
 PAPER = {("chair", "cuboid"): 0.311, ("chair", "sphere_triangle"): 0.298, ("airplane", "sphere_triangle"): 0.307,
          ("animal", "sphere_triangle"): 0.761}
+
+
+SPLITS = {"test": ("test",), "val": ("val",), "heldout": ("val", "test"), "all": ("train", "val", "test")}
 
 
 def held_out(data: Path, split: str) -> list[tuple[str, Path, Path]]:
@@ -43,26 +49,36 @@ def held_out(data: Path, split: str) -> list[tuple[str, Path, Path]]:
     for f in sorted((data / "shapes").glob("*.json")):
         meta = load_handles(f).meta
         mesh = Path(meta.get("source_path", ""))
-        if split in ("all", meta.get("split")) and mesh.is_file():
+        if meta.get("split") in SPLITS[split] and mesh.is_file():
             out.append((f.stem, f, mesh))
     return out
 
 
-def parse_all(model, shapes, work: Path, steps: int) -> dict[str, float]:
+def turned(points: np.ndarray, record: Path, up: str) -> tuple[np.ndarray, np.ndarray]:
+    """``points`` turned as ``parse --up up`` turns them, and that rotation ``Q``; ``record``: the
+    rotation its handle file was prepared with."""
+    from shapehandles.data.meshes import up_rotation
+
+    q = load_handles(record).frame.rotation.T if up == "record" else up_rotation(up, points)
+    return points @ q.T, q
+
+
+def parse_all(model, shapes, work: Path, steps: int, up: str) -> dict[str, float]:
     """Write the plain and the refined parse of every mesh; seconds per shape of each step."""
     from shapehandles.apps.refine import RefineSettings, refine_handles
     from shapehandles.data.meshes import normalise
 
     t_parse = t_refine = 0.0
-    for stem, _, mesh in shapes:
+    for stem, record, mesh in shapes:
         t0 = time.perf_counter()
-        canonical, frame = normalise(read_points(mesh, num_samples=10_000, seed=0))
+        points, q = turned(read_points(mesh, num_samples=10_000, seed=0), record, up)
+        canonical, frame = normalise(points)
         hs = model.parse_points(canonical, seed=0, normalize=False)
         t1 = time.perf_counter()
         refined, summary = refine_handles(hs, canonical, RefineSettings(steps=steps, seed=0))
         t_parse, t_refine = t_parse + t1 - t0, t_refine + time.perf_counter() - t1
         for name, h in (("parse", hs), ("refine", refined)):
-            h.frame = frame
+            h.frame = frame.then(q.T)
             save_handles(h, work / name / f"{stem}.json")
     return {"parse": t_parse / len(shapes), "refine": t_refine / len(shapes)}
 
@@ -78,11 +94,14 @@ def evaluate(pred: Path, gt: Path) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--data", type=Path, nargs="+", required=True, help="one or more prepared datasets, pooled")
     who = ap.add_mutually_exclusive_group(required=True)
     who.add_argument("--model", help="a shipped model (shapehandles models)")
     who.add_argument("--checkpoint", type=Path)
-    ap.add_argument("--split", default="test", help="the held-out split; 'all' for a dataset the model never saw")
+    ap.add_argument("--split", default="test", choices=SPLITS,
+                    help="the held-out split (heldout: val + test); 'all' for a dataset the model never saw")
+    ap.add_argument("--up", default="record", choices=("record", *UP_CHOICES),
+                    help="how each mesh is turned before parsing: as its record was prepared, or parse's --up")
     ap.add_argument("--steps", type=int, default=None, help="refine steps (default: parse --refine's)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/table1"))
     args = ap.parse_args()
@@ -95,9 +114,11 @@ def main() -> None:
     else:
         model, label = load_checkpoint(args.checkpoint, device="cpu"), f"checkpoint `{args.checkpoint}`"
     steps = RefineSettings().steps if args.steps is None else args.steps
-    shapes = held_out(args.data, args.split)
+    shapes = [s for d in args.data for s in held_out(d, args.split)]
     if not shapes:
-        raise SystemExit(f"{args.data}: no {args.split} records with a mesh (meta.source_path)")
+        raise SystemExit(f"{' '.join(map(str, args.data))}: no {args.split} records with a mesh (meta.source_path)")
+    if len({stem for stem, _, _ in shapes}) < len(shapes):
+        raise SystemExit("two datasets hold a record of the same name: pool datasets of distinct shapes")
     work = args.work
     shutil.rmtree(work, ignore_errors=True)
     for sub in ("gt", "supervision"):
@@ -105,18 +126,22 @@ def main() -> None:
     for stem, f, mesh in shapes:
         (work / "gt" / f"{stem}{mesh.suffix}").symlink_to(mesh)
         shutil.copyfile(f, work / "supervision" / f"{stem}.json")
-    seconds = parse_all(model, shapes, work, steps)
+    seconds = parse_all(model, shapes, work, steps, args.up)
     scores = {name: evaluate(work / name, work / "gt") for name in ("parse", "refine", "supervision")}
-    category = load_handles(shapes[0][1]).meta.get("category", "?")
+    category = "/".join(sorted({str(load_handles(f).meta.get("category", "?")) for _, f, _ in shapes}))
     write_section(label, args, category, model.handle_type.name, steps, scores, seconds, len(shapes))
 
 
 def write_section(label, args, category, handle_type, steps, scores, seconds, n) -> None:
     sup = scores["supervision"]["iou"]
-    head = f"## {category}, {handle_type}: {label} on `{args.data.name}` ({args.split}, {n} meshes)"
+    names = " + ".join(f"`{d.name}`" for d in args.data)
+    turn = "" if args.up == "record" else f", parsed with --up {args.up}"
+    head = f"## {category}, {handle_type}: {label} on {names} ({args.split}, {n} meshes{turn})"
+    flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"))
+                    if getattr(args, k) != default)
     lines = [head, "",
-             f"`.venv/bin/python benchmarks/exp_table1.py --data {args.data} "
-             f"{'--model ' + args.model if args.model else '--checkpoint ' + str(args.checkpoint)}` ({machine()},"
+             f"`.venv/bin/python benchmarks/exp_table1.py --data {' '.join(map(str, args.data))} "
+             f"{'--model ' + args.model if args.model else '--checkpoint ' + str(args.checkpoint)}{flags}` ({machine()},"
              f" load {os.getloadavg()[0]:.1f}). Protocol v1 against the meshes; Chamfer-L1 in the canonical frame"
              " (radius 1).", "",
              "| | IoU | Chamfer-L1 | F-score@0.02 | handles | s / shape | IoU / supervision's |",
@@ -126,7 +151,7 @@ def write_section(label, args, category, handle_type, steps, scores, seconds, n)
         s = scores[name]
         lines.append(f"| {text} | {s['iou']:.3f} | {s['chamfer_l1']:.4f} | {s['fscore']:.3f} | {s['handles']:.1f}"
                      f" | {'' if sec is None else f'{sec:.2f}'} | {s['iou'] / sup:.2f} |")
-    paper = PAPER.get((category, handle_type))
+    paper = next((PAPER[(c, handle_type)] for c in category.split("/") if (c, handle_type) in PAPER), None)
     lines += ["", f"The paper's Table 1, as reported (its data and protocol): {paper if paper else 'none'}.", ""]
     text = RESULTS.read_text() if RESULTS.exists() else "# Table 1 on real meshes\n\n"
     text = re.sub(rf"{re.escape(head)}\n.*?(?=\n## |\Z)", "", text, flags=re.S).rstrip("\n") + "\n\n"
