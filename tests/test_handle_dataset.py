@@ -84,7 +84,7 @@ def test_only_existing_handles_are_items(tmp_path):
 @pytest.mark.parametrize("a", [1.0, 0.7])
 def test_transform_moves_points_and_handles_together(type_name, a):
     """Under ``x -> a R x + b`` every point's signed distance to every handle scales by ``a``;
-    numpy and torch parameters give the same result."""
+    numpy and torch parameters give the same result (to rounding: their matmuls may differ in the last bit)."""
     ht = get_handle_type(type_name)
     g = torch.Generator().manual_seed(0)
     params = ht.from_raw(torch.rand(6, ht.num_params, generator=g, dtype=torch.float64) * 2 - 1)
@@ -95,7 +95,7 @@ def test_transform_moves_points_and_handles_together(type_name, a):
     after = ht.signed_distance((a * points @ R.T + b)[None], moved[:, None])
     torch.testing.assert_close(after, a * before, atol=1e-9, rtol=0)
     assert not torch.allclose(moved, params)
-    np.testing.assert_array_equal(ht.transform(params.numpy(), R.numpy(), a, b.numpy()), moved.numpy())
+    np.testing.assert_allclose(ht.transform(params.numpy(), R.numpy(), a, b.numpy()), moved.numpy(), rtol=0, atol=1e-12)
 
 
 def test_augmented_items_are_rotated_about_y(prepared):
