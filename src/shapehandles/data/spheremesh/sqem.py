@@ -171,6 +171,16 @@ def _clamp1d(curv: float, grad: float, lo: float, hi: float) -> float:
 
 
 @njit(cache=True)
+def _keep_better(A: np.ndarray, b: np.ndarray, c: float, cand: np.ndarray, out: np.ndarray, best: float) -> float:
+    """The lower of ``best`` and ``cand``'s cost; ``cand`` is copied into ``out`` when it wins."""
+    e = evaluate(A, b, c, cand)
+    if e < best:
+        out[:] = cand
+        return e
+    return best
+
+
+@njit(cache=True)
 def minimise_into(
     A: np.ndarray, b: np.ndarray, c: float, pa: np.ndarray, pb: np.ndarray, rmax: float, out: np.ndarray, work: np.ndarray
 ) -> tuple[float, int]:
@@ -201,10 +211,7 @@ def minimise_into(
             if _cholesky_solve(A, rhs, 3, cand, L):
                 cand[3] = r
                 if _seg_dist(cand, pa, pb) <= 2.0 * (r + seg_len):
-                    e = evaluate(A, b, c, cand)
-                    if e < best_cost:
-                        best_cost = e
-                        out[:] = cand
+                    best_cost = _keep_better(A, b, c, cand, out, best_cost)
         if best_cost < np.inf:
             return best_cost, 1
     # Segment: s = s0 + lam (seg, 0) + r e_r with s0 = (pa, 0); E = E0 + 2 g.x + x^T H x, x = (lam, r).
@@ -246,10 +253,7 @@ def minimise_into(
             for i in range(3):
                 cand[i] = pa[i] + lk * (pb[i] - pa[i])
             cand[3] = rk
-            e = evaluate(A, b, c, cand)
-            if e < best_cost:
-                best_cost = e
-                out[:] = cand
+            best_cost = _keep_better(A, b, c, cand, out, best_cost)
         if best_cost < np.inf:
             return best_cost, 2
     # Midpoint with the best radius (h22 = total weight > 0 unless every face was degenerate).
