@@ -1,6 +1,7 @@
 """The demo end to end on a tiny schedule: every promised artefact is written and usable; its
 background training dies with it, and its failure is one clear line."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -8,22 +9,32 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import trimesh
+import tyro
 from _processes import alive, children, live_processes, wait_until
-from conftest import assert_clean_failure, run_cli
+from conftest import assert_clean_failure, data_root, run_cli
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 from shapehandles.apps.demo.background import background_training
-from shapehandles.apps.demo.config import DemoConfig
-from shapehandles.apps.demo.pipeline import run
+from shapehandles.apps.demo.config import QUICK, DemoConfig
+from shapehandles.apps.demo.pipeline import _print_shipped, run, shipped_step
+from shapehandles.apps.demo.shipped import card_source, choose_targets
+from shapehandles.apps.refine import RefineSettings
 from shapehandles.data.prepare import list_source
 from shapehandles.data.sources import procedural
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import load_handles
 from shapehandles.inference import load_checkpoint
+from shapehandles.pretrained import shipped
 from shapehandles.train import preset
+
+COSEG = data_root() / "coseg_chairs"
 
 
 def test_demo_writes_everything_it_promises(tmp_path, capsys):
@@ -49,6 +60,88 @@ def test_demo_writes_everything_it_promises(tmp_path, capsys):
     assert list((out / "exports").glob("*.glb")) or not any(
         load_handles(p).num_existing for p in (out / "parses").glob("*.json"))
     assert len(list((out / "samples").glob("*.json"))) == 16
+    _assert_shipped_step(out, summary, json.loads((out / "summary.json").read_text())["shipped"])
+
+
+def _assert_shipped_step(out: Path, summary: dict, recorded: dict) -> None:
+    """Step 4's figure, a parse and a refined parse per (mesh, shipped model), and what the summary records."""
+    img = Image.open(out / "figures" / "shipped_parses.png")
+    assert img.size[0] > 600 and img.size[1] > 250
+    assert len(np.unique(np.asarray(img.convert("L")))) > 10, "shipped_parses.png looks blank"
+    assert summary["figures"]["shipped parsers' parses"] == str(out / "figures" / "shipped_parses.png")
+    meshes = {Path(r["mesh"]) for r in recorded["rows"]}
+    assert 1 <= len(meshes) <= 2, "--quick parses at most 2 meshes in all"
+    for m in shipped():
+        for mesh in (p for p in meshes if any(r["mesh"] == str(p) and r["model"] == m.name for r in recorded["rows"])):
+            for suffix in (".json", ".refined.json"):
+                assert load_handles(out / "shipped" / m.name / f"{mesh.stem}{suffix}").meta["model"] == m.name
+    assert {r["model"] for r in recorded["rows"]} == {m.name for m in shipped()}
+    for name, means in recorded["models"].items():
+        rows = [r for r in recorded["rows"] if r["model"] == name]
+        assert means["parse_iou"] == pytest.approx(np.mean([r["parse"]["iou"] for r in rows]))
+        assert 0.0 <= means["parse_iou"] <= 1.0 and 0.0 <= means["refined_iou"] <= 1.0
+        assert means["refine_steps"] == RefineSettings().steps
+    real = COSEG.is_dir()
+    assert recorded["meshes"] == ("real" if real else "procedural")
+    assert all(r["real"] is real for r in recorded["rows"])
+
+
+def test_without_real_data_the_shipped_parsers_parse_procedural_meshes_and_say_so(tmp_path, monkeypatch, capsys):
+    """On a fresh machine the demo's own held-out procedural chair stands in, labelled as not real."""
+    empty = tmp_path / "no_data"
+    empty.mkdir()
+    monkeypatch.setenv("SHAPEHANDLES_DATA", str(empty))
+    out = tmp_path / "demo"
+    chair = next(it for it in procedural.list_items(8, 0) if it.category == "chair")
+    mesh = procedural.load(chair).mesh
+    gt = out / "eval" / "gt" / f"{chair.id}.obj"
+    gt.parent.mkdir(parents=True)
+    trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(gt, file_type="obj")
+    cfg = DemoConfig(out, quick=True)
+    result, pics = shipped_step(cfg, cfg.schedule(), {"chair": [gt]}, out)
+    said = capsys.readouterr().err
+    assert result["meshes"] == "procedural" and result["data_root"] == str(empty)
+    assert "1 held-out procedural meshes" in said and f"not found at {empty}" in said, said
+    assert all(not r["real"] and r["mesh"] == str(gt) for r in result["rows"])
+    for m in shipped():
+        assert (out / "shipped" / m.name / f"{chair.id}.refined.json").is_file()
+    _print_shipped(result)
+    printed = capsys.readouterr().out
+    assert "procedural (not real) meshes" in printed and f"real data were not found at {empty}" in printed, printed
+    assert pics["shipped parsers' parses"].is_file()
+
+
+def test_no_shipped_skips_the_step(tmp_path, capsys):
+    cfg = tyro.cli(DemoConfig, args=["--no-shipped", "-o", str(tmp_path)])
+    assert cfg.shipped is False and DemoConfig().shipped is True
+    assert shipped_step(cfg, cfg.schedule(), {}, tmp_path) == (None, {})
+    assert "skipped" in capsys.readouterr().err and not (tmp_path / "shipped").exists()
+
+
+@given(per_category=st.integers(0, 3), total=st.integers(0, 5), sizes=st.lists(st.integers(0, 4), min_size=1, max_size=3))
+@settings(max_examples=30, deadline=None)
+def test_the_stand_in_meshes_share_the_total_round_robin(tmp_path_factory, per_category, total, sizes):
+    """Without data: at most ``per_category`` meshes of a category and ``total`` in all, every category first once."""
+    empty = tmp_path_factory.mktemp("no_data")
+    cats = [f"c{k}" for k in range(len(sizes))]
+    models = [SimpleNamespace(card={"category": c, "command": "shapehandles prepare coseg -o X"}) for c in cats]
+    demo = {c: [empty / f"{c}_{i}.obj" for i in range(n)] for c, n in zip(cats, sizes)}
+    sched = dataclasses.replace(QUICK, shipped_per_category=per_category, shipped_meshes=total)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SHAPEHANDLES_DATA", str(empty))
+        targets, notes = choose_targets(models, demo, False, sched)
+    got = {c: [t.path for t in targets if t.category == c] for c in cats}
+    assert len(targets) == min(total, sum(min(n, per_category) for n in sizes))
+    assert all(got[c] == demo[c][: len(got[c])] and len(got[c]) <= per_category for c in cats)
+    if total >= len(cats):
+        assert all(got[c] for c, n in zip(cats, sizes) if n and per_category)
+    assert all(n["data_missing"] for n in notes.values())
+
+
+def test_a_card_names_its_source_and_up_axis():
+    assert card_source({"command": "shapehandles prepare coseg -o COSEG && shapehandles train x"}) == ("coseg", "y")
+    assert card_source({"command": "shapehandles prepare psb --up=-z -o P"}) == ("psb", "-z")
+    assert card_source({"command": "shapehandles train x --data D"}) == (None, "y")
 
 
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the child")

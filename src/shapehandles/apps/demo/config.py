@@ -22,10 +22,14 @@ class Schedule:
     parser_iterations: int
     parser_points: int
     parser_batch: int
+    shipped_per_category: int  # held-out meshes per shipped model category ...
+    shipped_meshes: int  # ... and in all; each is parsed and refined (default steps) by every model of its category
 
 
-FULL = Schedule(shapes=400, sphere_meshes=12, vae_iterations=1500, parser_iterations=600, parser_points=512, parser_batch=16)
-QUICK = Schedule(shapes=80, sphere_meshes=2, vae_iterations=150, parser_iterations=60, parser_points=256, parser_batch=16)
+FULL = Schedule(shapes=400, sphere_meshes=12, vae_iterations=1500, parser_iterations=600, parser_points=512, parser_batch=16,
+                shipped_per_category=2, shipped_meshes=8)
+QUICK = Schedule(shapes=80, sphere_meshes=2, vae_iterations=150, parser_iterations=60, parser_points=256, parser_batch=16,
+                 shipped_per_category=2, shipped_meshes=2)
 
 
 @dataclass
@@ -52,6 +56,8 @@ class DemoConfig:
     """seed of the shapes, the split, training and sampling."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """where to train (auto: the GPU when there is one)."""
+    shipped: bool = True
+    """also parse a few held-out real meshes with the shipped parsers (--no-shipped: only the training)."""
 
     def schedule(self) -> Schedule:
         """The (quick) schedule with this config's counts; a count below its minimum is one clear error."""

@@ -1,4 +1,4 @@
-"""The demo's step 4: the paper's Figures 1, 7, 8, 9 from the VAE, plus parses and sphere-meshes.
+"""The demo's pictures: the paper's Figures 1, 7, 8, 9 from the VAE, parses, sphere-meshes, the shipped parsers.
 
 Each application's sets and picture are written by :func:`shapehandles.apps.outputs.write_app`,
 as its command writes them; the pictures go to ``OUTPUT/figures``.
@@ -85,14 +85,52 @@ def data_figures(parser_dir: Path, gt_dir: Path, sph: Path, out: Path) -> dict[s
     return written
 
 
+def shipped_figure(rows: list[dict[str, Any]], title: str, out: Path) -> dict[str, Path]:
+    """One row per mesh: the mesh, then each shipped model's parse and refined parse with their IoUs."""
+    from shapehandles.apps.outputs import write_figure
+    from shapehandles.viz import gallery
+
+    by_mesh: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_mesh.setdefault(r["mesh"], []).append(r)
+    if not by_mesh:
+        return {}
+    cols = 1 + 2 * max(len(mine) for mine in by_mesh.values())
+    imgs, caps = [], []
+    for mine in by_mesh.values():
+        row_imgs, row_caps = _shipped_row(mine)
+        blank = cols - len(row_imgs)  # a category with fewer shipped models than another
+        imgs += row_imgs + [np.full_like(row_imgs[0], 255)] * blank
+        caps += row_caps + [""] * blank
+    return {"shipped parsers' parses": write_figure(atomic.ensure_writable_dir(out / "figures") / "shipped_parses.png",
+                                                    gallery.grid(imgs, caps, cols=cols, title=title))}
+
+
+def _shipped_row(rows: list[dict[str, Any]]) -> tuple[list[np.ndarray], list[str]]:
+    """The pictures and captions of one mesh's row: the mesh, then each model's parse and refined parse."""
+    from shapehandles.data.meshes import load_mesh
+    from shapehandles.eval.shapes import in_frame_of
+    from shapehandles.viz.render import render_handles, render_mesh
+
+    mesh = load_mesh(rows[0]["mesh"], rows[0]["up"])
+    imgs = [render_mesh(mesh.vertices, mesh.faces, (256, 256))]
+    caps = [f"{Path(rows[0]['mesh']).stem}: {'real' if rows[0]['real'] else 'procedural'} mesh"]
+    for r in rows:
+        for name, label in (("parse", r["model"]), ("refined", f"refined, {r['refine_steps']} steps")):
+            hs = in_frame_of(load_handles(r[name]["file"]), mesh.frame, name)  # drawn where the mesh is
+            imgs.append(render_handles(hs, (256, 256)))
+            caps.append(f"{label}: IoU {r[name]['iou']:.3f}")
+    return imgs, caps
+
+
 def overview_figure(pics: dict[str, Path], out: Path) -> dict[str, Path]:
-    """The README's picture: the sample gallery on the left; the edit, the parses and the
-    sphere-meshes stacked on the right (each scaled to the column's width; missing ones left out)."""
+    """The README's picture: the sample gallery on the left; the edit, the parses, the sphere-meshes
+    and the shipped parsers' parses stacked on the right (each scaled to the column's width; missing ones left out)."""
     from PIL import Image
 
     from shapehandles.apps.outputs import write_figure
 
-    names = ("editing.png", "parses.png", "sphere_meshes.png")
+    names = ("editing.png", "parses.png", "sphere_meshes.png", "shipped_parses.png")
     right = [Image.open(p).convert("RGB") for p in pics.values() if p.name in names]
     left = [Image.open(p).convert("RGB") for p in pics.values() if p.name == "samples.png"]
     if not left or not right:

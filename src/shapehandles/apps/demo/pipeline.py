@@ -1,4 +1,4 @@
-"""The demo's five steps in order (:func:`run`), its progress lines and its summary."""
+"""The demo's six steps in order (:func:`run`), its progress lines and its summary."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def prepare_data(cfg: DemoConfig, sched: Schedule, items: list, out: Path) -> tu
 
     workers = min(2, os.cpu_count() or 1)
     cub = out / "data" / "cuboids"
-    say(f"1/5 preparing {len(items)} {cfg.source} shapes: PCA cuboids of their parts + 1024-point clouds")
+    say(f"1/6 preparing {len(items)} {cfg.source} shapes: PCA cuboids of their parts + 1024-point clouds")
     m = prepare(items, RecordSettings(source=cfg.source, handles="cuboid", seed=cfg.seed), cub, workers=workers)
     if m["counts"]["done"] < 4:
         raise ShapeHandlesError(f"only {m['counts']['done']} shapes could be prepared; see {cub / 'manifest.json'}")
@@ -52,7 +52,7 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
                         checkpoint_every=max(50, sched.parser_iterations // 4), num_points=sched.parser_points,
                         batch_size=sched.parser_batch, **common)
     atomic.ensure_writable_dir(vae_cfg.out)
-    say(f"2/5 training a cuboid VAE ({sched.vae_iterations} it/stage, alternating) in the background "
+    say(f"2/6 training a cuboid VAE ({sched.vae_iterations} it/stage, alternating) in the background "
         f"and a cuboid parser ({sched.parser_iterations} it/stage, {sched.parser_points} points) here")
     with background_training(vae_cfg, threads.threads_for(2)) as vae:
         with torch_threads(threads.threads_for(2)):
@@ -66,6 +66,44 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
         print(file=sys.stderr)
     vae.check("VAE training")
     return vae_cfg.out / "checkpoint.safetensors", parser_cfg.out / "checkpoint.safetensors"
+
+
+def shipped_step(cfg: DemoConfig, sched: Schedule, demo_meshes: dict[str, list[Path]],
+                 out: Path) -> tuple[dict[str, Any] | None, dict[str, Path]]:
+    """Held-out meshes parsed and refined by the shipped parsers (:mod:`.shipped`; ``demo_meshes``, the
+    demo's own held-out meshes by category, stand in where real data are missing): the summary and figure."""
+    from shapehandles.apps.demo.figures import shipped_figure
+    from shapehandles.apps.demo.shipped import choose_targets, model_means, parse_with_shipped, step_summary
+    from shapehandles.pretrained import shipped
+
+    models = shipped() if cfg.shipped else []
+    if not models:
+        say(f"4/6 skipped: parsing with the shipped parsers ({'none ship' if cfg.shipped else '--no-shipped'})")
+        return None, {}
+    targets, notes = choose_targets(models, demo_meshes, cfg.source != "procedural", sched)
+    result = step_summary(targets, notes)
+    say(f"4/6 parsing {len(targets)} held-out {result['meshes']} meshes with the shipped parsers "
+        f"({', '.join(m.name for m in models)}) as parse --up U --refine does")
+    for cat, note in notes.items():
+        say(f"    {cat}: {note['what']}")
+    result["rows"] = parse_with_shipped(targets, models, out / "shipped")
+    result["models"] = model_means(result["rows"])
+    for name, m in result["models"].items():
+        say(f"    {name}: {_ious(m)} on {m['n']} meshes; {m['seconds']['parse']:.2f} s + {m['seconds']['refine']:.2f} s each")
+    title = f"shipped parsers on held-out {result['meshes']} meshes" + (" (real data not found)" if result["data_root"] else "")
+    return result, shipped_figure(result["rows"], title, out)
+
+
+def _by_category(records: list, mesh_dir: Path) -> dict[str, list[Path]]:
+    """The meshes ``mesh_dir/<id>.obj`` of ``records`` by their category."""
+    meshes: dict[str, list[Path]] = {}
+    for rec in records:
+        meshes.setdefault(rec.meta.get("category"), []).append(mesh_dir / f"{rec.meta['id']}.obj")
+    return meshes
+
+
+def _ious(means: dict[str, Any]) -> str:
+    return f"IoU {means['parse_iou']:.3f} parsed, {means['refined_iou']:.3f} refined ({means['refine_steps']} steps)"
 
 
 def _last_step(metrics: Path) -> int:
@@ -95,13 +133,15 @@ def run(cfg: DemoConfig) -> dict[str, Any]:
     vae_ckpt, parser_ckpt = train_models(cfg, sched, cub, out)
     t_train = time.perf_counter()
     tests = test_records(cub)
-    say(f"3/5 parsing {len(tests)} held-out shapes from their point clouds and scoring them against the meshes")
+    say(f"3/6 parsing {len(tests)} held-out shapes from their point clouds and scoring them against the meshes")
     reports = evaluate_parser(parser_ckpt, tests, cub, get_source(cfg.source), items, out)
-    say("4/5 sampling, interpolating, completing and editing with the VAE")
+    shipped, shipped_pics = shipped_step(cfg, sched, _by_category(tests, out / "eval" / "gt"), out)
+    say("5/6 sampling, interpolating, completing and editing with the VAE")
     pics = app_figures(load_model(vae_ckpt, "the demo"), tests, out, cfg.seed)
     pics.update(data_figures(out / "parses", out / "eval" / "gt", sph, out))
+    pics.update(shipped_pics)
     pics.update(overview_figure(pics, out))
-    say("5/5 exporting meshes and writing the summary")
+    say("6/6 exporting meshes and writing the summary")
     glb = atomic.ensure_writable_dir(out / "exports")
     for p in sorted((out / "parses").glob("*.json"))[:8]:
         hs = load_handles(p)
@@ -113,12 +153,25 @@ def run(cfg: DemoConfig) -> dict[str, Any]:
         "seconds": {"data": round(t_data - t0, 1), "training": round(t_train - t_data, 1),
                     "total": round(time.perf_counter() - t0, 1)},
         "checkpoints": {"vae": str(vae_ckpt), "parser": str(parser_ckpt)},
-        "metrics": means, "figures": {k: str(v) for k, v in pics.items()},
+        "metrics": means, "shipped": shipped, "figures": {k: str(v) for k, v in pics.items()},
         "note": "the schedule is far shorter than the paper's 2 x 5000 iterations; numbers are a demo, not a result",
     }
     atomic.write_text(out / "summary.json", json.dumps(summary, indent=1, default=str) + "\n")
     _print_summary(summary, out, reports)
     return summary
+
+
+def _print_shipped(shipped: dict[str, Any] | None) -> None:
+    """The shipped parsers' mean IoUs, saying what the meshes were (procedural ones are not real)."""
+    if shipped is None:
+        return
+    meshes = shipped["meshes"].replace("procedural", "procedural (not real)")
+    where = f"; real data were not found at {shipped['data_root']}" if shipped["data_root"] else ""
+    print(f"  shipped parsers on {len({r['mesh'] for r in shipped['rows']})} held-out {meshes} meshes{where}:")
+    for name, means in shipped["models"].items():
+        print(f"    {name + ':':30s}{_ious(means)}")
+    print(f"    handle files: {Path(shipped['rows'][0]['parse']['file']).parent.parent}/<model>/<mesh>(.refined).json"
+          if shipped["rows"] else "    nothing parsed")
 
 
 def _print_summary(summary: dict[str, Any], out: Path, reports: dict[str, Any]) -> None:
@@ -127,6 +180,7 @@ def _print_summary(summary: dict[str, Any], out: Path, reports: dict[str, Any]) 
     print(f"\nshapehandles demo finished in {summary['seconds']['total']:.0f} s ({summary['seconds']['training']:.0f} s training)")
     print(f"  held-out IoU (100k points): parser {fmt(iou.get('parser'))}, its supervision (PCA cuboids) {fmt(iou.get('supervision'))}")
     print(f"  metrics:      {out / 'eval' / 'parser.md'}  {out / 'eval' / 'supervision.md'}")
+    _print_shipped(summary["shipped"])
     for name, path in summary["figures"].items():
         print(f"  {name + ':':34s}{path}")
     print(f"  handle files: {out / 'samples'}  {out / 'interpolation'}  {out / 'completion'}  {out / 'editing'}  {out / 'parses'}")

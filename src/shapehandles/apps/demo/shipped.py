@@ -1,0 +1,158 @@
+"""The demo's step 4: the shipped parsers (:mod:`shapehandles.pretrained`) on held-out meshes.
+
+Each shipped model's category gets a few meshes of the data its model card names (``prepare
+SOURCE`` in its command) from that command's *test* split (seed 0), so no result is a shape the
+model trained on. Where that data is not found, the demo's own held-out shapes of the category
+stand in, labelled as such (procedural, not real); a card naming no source skips its category.
+Every mesh is parsed by every model of its category as ``shapehandles parse --category C
+--handles H --up U --refine`` parses it, and both files are scored against the mesh by the
+evaluator (IoU on the protocol's 100k points; Chamfer / F-score on the demo's 10k samples).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass
+from itertools import zip_longest
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shapehandles import atomic
+from shapehandles.apps.demo.config import Schedule
+from shapehandles.errors import ShapeHandlesError
+from shapehandles.handle_file import HandleSet, save_handles
+
+NUM_SAMPLES = 10_000  # parse's --num-samples default
+SPLIT_SEED = 0  # the shipped models' cards: the seeded split of prepare, seed 0
+
+
+@dataclass(frozen=True)
+class Target:
+    """One held-out mesh to parse: where it is, its category, up axis, and whether it is real."""
+
+    path: Path
+    category: str
+    up: str
+    real: bool
+
+
+def card_source(card: dict[str, Any]) -> tuple[str | None, str]:
+    """The source a model card's command prepared (None: not named) and that command's ``--up`` (prepare's default y)."""
+    command = str(card.get("command", ""))
+    source = re.search(r"\bprepare\s+(\w+)", command)
+    up = re.search(r"--up[=\s]+(\S+)", command)
+    return (source.group(1) if source else None), (up.group(1) if up else "y")
+
+
+def held_out_meshes(source: str, category: str, n: int) -> list[Path]:
+    """The first ``n`` mesh files of ``source``'s ``category`` in the test split, or one clear line."""
+    from shapehandles.data.meshes import MESH_SUFFIXES
+    from shapehandles.data.prepare import list_source, shape_split
+
+    _, items = list_source(source, categories=(category,))
+    paths = [Path(it.path) for it in items if shape_split(it, SPLIT_SEED)[0] == "test"
+             and Path(it.path).suffix.lower() in MESH_SUFFIXES]
+    if not paths:
+        raise ShapeHandlesError(f"no held-out {category} meshes in {source}")
+    return paths[:n]
+
+
+def choose_targets(models: list, demo_meshes: dict[str, list[Path]], demo_real: bool,
+                   sched: Schedule) -> tuple[list[Target], dict[str, dict[str, Any]]]:
+    """The meshes per shipped category (round robin up to the schedule's total) and, per category,
+    ``meshes`` ("real", "procedural" or None: skipped) and ``what`` it got, in words."""
+    from shapehandles.data.paths import data_root
+
+    per_cat: dict[str, list[Target]] = {}
+    notes: dict[str, dict[str, Any]] = {}
+    for cat in dict.fromkeys(m.card["category"] for m in models):
+        source, up = card_source(next(m.card for m in models if m.card["category"] == cat))
+        if source is None:
+            notes[cat] = {"meshes": None, "what": "skipped: its model card names no prepared source"}
+            continue
+        try:
+            per_cat[cat] = [Target(p, cat, up, True) for p in held_out_meshes(source, cat, sched.shipped_per_category)]
+            notes[cat] = {"meshes": "real", "what": f"real {source} meshes of the test split (seed {SPLIT_SEED}), --up {up}"}
+        except ShapeHandlesError as e:
+            per_cat[cat] = [Target(p, cat, "y", demo_real) for p in demo_meshes.get(cat, [])[: sched.shipped_per_category]]
+            kind = "real" if demo_real else "procedural"
+            notes[cat] = {"meshes": kind if per_cat[cat] else None, "data_missing": True, "what": (
+                f"the demo's held-out {kind} shapes, not the model's real data: those were not found at {data_root()} ({e})"
+                if per_cat[cat] else f"skipped: {e}, and the demo holds out no {cat}")}
+    chosen = [t for rank in zip_longest(*per_cat.values()) for t in rank if t is not None]
+    return chosen[: sched.shipped_meshes], notes
+
+
+def step_summary(targets: list[Target], notes: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """What the step parsed: ``meshes`` ("real", "procedural", both or "no"), ``data_root`` where some real data
+    were not found (else None), and the notes per category."""
+    from shapehandles.data.paths import data_root
+
+    meshes = " and ".join("real" if k else "procedural" for k in sorted({t.real for t in targets}, reverse=True)) or "no"
+    missing = any(n.get("data_missing") for n in notes.values())
+    return {"meshes": meshes, "data_root": str(data_root()) if missing else None, "categories": notes}
+
+
+def parse_like_cli(model: Any, path: Path, up: str) -> tuple[HandleSet, HandleSet, dict[str, Any]]:
+    """``parse PATH --up UP`` and ``parse PATH --up UP --refine`` (seed 0, default steps): both sets and the timings."""
+    from shapehandles.apps.refine import RefineSettings, refine_handles
+    from shapehandles.data.meshes import normalise, up_rotation
+    from shapehandles.inference import read_points
+
+    t0 = time.perf_counter()
+    points = read_points(path, num_samples=NUM_SAMPLES, seed=0)
+    q = up_rotation(up, points)
+    canonical, frame = normalise(points if up == "y" else points @ q.T)
+    parsed = model.parse_points(canonical, seed=0, normalize=False)
+    t1 = time.perf_counter()
+    settings = RefineSettings(seed=0)
+    refined, summary = refine_handles(parsed, canonical, settings)
+    refined.meta["refine"] = summary
+    for hs in (parsed, refined):
+        hs.frame = frame.then(q.T)
+        hs.meta["source"] = str(path)
+    return parsed, refined, {"parse": t1 - t0, "refine": time.perf_counter() - t1, "refine_steps": settings.steps}
+
+
+def parse_with_shipped(targets: list[Target], models: list, out: Path) -> list[dict[str, Any]]:
+    """Parse and refine every target with each shipped model of its category into ``out/<model>/``; one row each."""
+    from shapehandles.apps.demo.evaluation import DEMO_SURFACE_SAMPLES
+    from shapehandles.data.meshes import load_mesh
+    from shapehandles.eval.evaluator import evaluate_pair
+    from shapehandles.eval.protocol import Protocol
+    from shapehandles.eval.shapes import Shape
+    from shapehandles.inference import load_checkpoint
+
+    protocol = Protocol(n_surface=DEMO_SURFACE_SAMPLES)
+    rows = []
+    for m in models:
+        model = load_checkpoint(m.weights, device="cpu")
+        folder = atomic.ensure_writable_dir(out / m.name)
+        for t in (t for t in targets if t.category == m.card["category"]):
+            parsed, refined, seconds = parse_like_cli(model, t.path, t.up)
+            gt = Shape(t.path, mesh=load_mesh(t.path, t.up))
+            row: dict[str, Any] = {"model": m.name, "category": t.category, "mesh": str(t.path), "up": t.up,
+                                   "real": t.real, "refine_steps": seconds.pop("refine_steps"),
+                                   "seconds": {k: round(v, 2) for k, v in seconds.items()}}
+            for name, hs, suffix in (("parse", parsed, ".json"), ("refined", refined, ".refined.json")):
+                hs.meta["model"] = m.name
+                file = save_handles(hs, folder / f"{t.path.stem}{suffix}")
+                score = evaluate_pair(hs, gt, protocol)
+                row[name] = {"file": str(file), **{k: score[k] for k in ("iou", "chamfer_l1", "fscore", "handles")}}
+            rows.append(row)
+    return rows
+
+
+def model_means(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per model: how many meshes, mean parse / refined IoU, the refinement's steps, mean seconds."""
+    means = {}
+    for name in dict.fromkeys(r["model"] for r in rows):
+        mine = [r for r in rows if r["model"] == name]
+        means[name] = {"n": len(mine), "parse_iou": float(np.mean([r["parse"]["iou"] for r in mine])),
+                       "refined_iou": float(np.mean([r["refined"]["iou"] for r in mine])),
+                       "refine_steps": mine[0]["refine_steps"],
+                       "seconds": {k: round(float(np.mean([r["seconds"][k] for r in mine])), 2) for k in ("parse", "refine")}}
+    return means
