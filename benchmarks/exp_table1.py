@@ -54,31 +54,28 @@ def held_out(data: Path, split: str) -> list[tuple[str, Path, Path]]:
     return out
 
 
-def turned(points: np.ndarray, record: Path, up: str) -> tuple[np.ndarray, np.ndarray]:
-    """``points`` turned as ``parse --up up`` turns them, and that rotation ``Q``; ``record``: the
-    rotation its handle file was prepared with."""
+def turned(points: np.ndarray, record: Path, up: str) -> np.ndarray:
+    """The rotation ``Q`` that ``parse --up up`` turns ``points`` by; for ``up == "record"``, the
+    one ``record``'s handle file was prepared with."""
     from shapehandles.data.meshes import up_rotation
 
-    q = load_handles(record).frame.rotation.T if up == "record" else up_rotation(up, points)
-    return points @ q.T, q
+    return load_handles(record).frame.rotation.T if up == "record" else up_rotation(up, points)
 
 
 def parse_all(model, shapes, work: Path, steps: int, up: str) -> dict[str, float]:
     """Write the plain and the refined parse of every mesh; seconds per shape of each step."""
-    from shapehandles.apps.refine import RefineSettings, refine_handles
-    from shapehandles.data.meshes import normalise
+    from shapehandles.apps.parse import parse_surface
+    from shapehandles.apps.refine import RefineSettings
 
     t_parse = t_refine = 0.0
     for stem, record, mesh in shapes:
         t0 = time.perf_counter()
-        points, q = turned(read_points(mesh, num_samples=10_000, seed=0), record, up)
-        canonical, frame = normalise(points)
-        hs = model.parse_points(canonical, seed=0, normalize=False)
-        t1 = time.perf_counter()
-        refined, summary = refine_handles(hs, canonical, RefineSettings(steps=steps, seed=0))
-        t_parse, t_refine = t_parse + t1 - t0, t_refine + time.perf_counter() - t1
-        for name, h in (("parse", hs), ("refine", refined)):
-            h.frame = frame.then(q.T)
+        points = read_points(mesh, num_samples=10_000, seed=0)
+        q = turned(points, record, up)
+        t_read = time.perf_counter() - t0
+        parsed = parse_surface(model, points, q, seed=0, refine=RefineSettings(steps=steps, seed=0))
+        t_parse, t_refine = t_parse + t_read + parsed.seconds["parse"], t_refine + parsed.seconds["refine"]
+        for name, h in (("parse", parsed.handles), ("refine", parsed.refined)):
             save_handles(h, work / name / f"{stem}.json")
     return {"parse": t_parse / len(shapes), "refine": t_refine / len(shapes)}
 

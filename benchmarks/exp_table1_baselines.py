@@ -131,21 +131,20 @@ class Parser:
 
     def run(self, record: Path, mesh: Path) -> list[tuple[HandleSet, float]]:
         """The parse (and its refinement) in the mesh's frame, each with its seconds."""
-        from shapehandles.apps.refine import RefineSettings, refine_handles
-        from shapehandles.data.meshes import normalise
+        from shapehandles.apps.parse import parse_surface
+        from shapehandles.apps.refine import RefineSettings
         from shapehandles.inference import read_points
 
         t0 = time.perf_counter()
-        points, q = turned(read_points(mesh, num_samples=10_000, seed=0), record, self.up)
-        canonical, frame = normalise(points)
-        out = [self.model.parse_points(canonical, seed=0, normalize=False)]
-        t = [time.perf_counter() - t0]
-        if self.refine_steps:
-            out.append(refine_handles(out[0], canonical, RefineSettings(steps=self.refine_steps, seed=0))[0])
-            t.append(time.perf_counter() - t0)
-        for hs in out:
-            hs.frame = frame.then(q.T)
-        return list(zip(out, t))
+        points = read_points(mesh, num_samples=10_000, seed=0)
+        q = turned(points, record, self.up)
+        settings = RefineSettings(steps=self.refine_steps, seed=0) if self.refine_steps else None
+        parsed = parse_surface(self.model, points, q, seed=0, refine=settings)
+        t_parse = time.perf_counter() - t0 - parsed.seconds.get("refine", 0.0)
+        out = [(parsed.handles, t_parse)]
+        if parsed.refined is not None:
+            out.append((parsed.refined, t_parse + parsed.seconds["refine"]))
+        return out
 
 
 class Fit:

@@ -125,3 +125,25 @@ def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(par
         bad = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], *flags, "-o", tmp_path / "x.json")
         assert_clean_failure(bad, needle)
         assert bad.returncode == 2 and not (tmp_path / "x.json").exists()
+
+
+def test_parse_surface_takes_an_up_name_or_its_rotation_and_maps_back(parsers):
+    """``parse_surface`` with ``up="z"`` and with the z rotation give the same handles, whose frame
+    maps them into the input's (Z-up) coordinates; the refined set carries its summary."""
+    from shapehandles.apps.parse import parse_surface
+    from shapehandles.data.meshes import up_rotation
+    from shapehandles.inference import load_checkpoint
+
+    model = load_checkpoint(parsers["cuboid"], device="cpu")
+    y_up = canonical_points("chair", 3) * 2.0 + np.array([1.0, -3.0, 0.5])
+    q = up_rotation("z")
+    z_up = y_up @ q  # the same chair, standing along +Z
+    by_name = parse_surface(model, z_up, "z", seed=0, refine=RefineSettings(steps=5, seed=0))
+    by_matrix = parse_surface(model, z_up, q, seed=0)
+    np.testing.assert_array_equal(by_name.handles.params, by_matrix.handles.params)
+    np.testing.assert_allclose(by_name.handles.frame.rotation, q.T)
+    upright = parse_surface(model, y_up, "y", seed=0).handles
+    np.testing.assert_allclose(by_name.handles.params, upright.params, atol=1e-5)  # the model saw one chair
+    np.testing.assert_allclose(by_name.handles.frame.to_source(np.zeros((1, 3))),
+                               upright.frame.to_source(np.zeros((1, 3))) @ q, atol=1e-9)
+    assert "refine" in by_name.refined.meta and set(by_name.seconds) == {"parse", "refine"}

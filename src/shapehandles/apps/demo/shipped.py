@@ -98,23 +98,19 @@ def step_summary(targets: list[Target], notes: dict[str, dict[str, Any]]) -> dic
 
 def parse_like_cli(model: Any, path: Path, up: str) -> tuple[HandleSet, HandleSet, dict[str, Any]]:
     """``parse PATH --up UP`` and ``parse PATH --up UP --refine`` (seed 0, default steps): both sets and the timings."""
-    from shapehandles.apps.refine import RefineSettings, refine_handles
-    from shapehandles.data.meshes import normalise, up_rotation
+    from shapehandles.apps.parse import parse_surface
+    from shapehandles.apps.refine import RefineSettings
     from shapehandles.inference import read_points
 
     t0 = time.perf_counter()
     points = read_points(path, num_samples=NUM_SAMPLES, seed=0)
-    q = up_rotation(up, points)
-    canonical, frame = normalise(points if up == "y" else points @ q.T)
-    parsed = model.parse_points(canonical, seed=0, normalize=False)
-    t1 = time.perf_counter()
+    t_read = time.perf_counter() - t0
     settings = RefineSettings(seed=0)
-    refined, summary = refine_handles(parsed, canonical, settings)
-    refined.meta["refine"] = summary
-    for hs in (parsed, refined):
-        hs.frame = frame.then(q.T)
+    parsed = parse_surface(model, points, up, seed=0, refine=settings)
+    for hs in (parsed.handles, parsed.refined):
         hs.meta["source"] = str(path)
-    return parsed, refined, {"parse": t1 - t0, "refine": time.perf_counter() - t1, "refine_steps": settings.steps}
+    seconds = {"parse": t_read + parsed.seconds["parse"], "refine": parsed.seconds["refine"]}
+    return parsed.handles, parsed.refined, {**seconds, "refine_steps": settings.steps}
 
 
 def parse_with_shipped(targets: list[Target], models: list, out: Path) -> list[dict[str, Any]]:

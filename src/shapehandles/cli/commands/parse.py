@@ -46,8 +46,8 @@ def main(
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
     """
+    from shapehandles.apps.parse import parse_surface
     from shapehandles.cli.guards import output_file
-    from shapehandles.data.meshes import normalise, up_rotation
     from shapehandles.errors import ShapeHandlesError
     from shapehandles.handle_file import save_handles
     from shapehandles.inference import MIN_POINTS, read_points
@@ -59,20 +59,18 @@ def main(
     points = read_points(source, num_samples=num_samples, seed=seed)
     if len(points) < MIN_POINTS:
         raise ShapeHandlesError(f"{source}: too few points to parse ({len(points)}, need at least {MIN_POINTS})")
-    q = up_rotation(up, points)  # the model sees +Y up; the frame maps back to SOURCE's own axes
-    canonical, frame = normalise(points if up == "y" else points @ q.T)
-    hs = model.parse_points(canonical, seed=seed, normalize=False)
-    note = ""
+    settings = None
     if refine:
-        from shapehandles.apps.refine import RefineSettings, refine_handles
+        from shapehandles.apps.refine import RefineSettings
 
         settings = RefineSettings(seed=seed) if steps is None else RefineSettings(steps=steps, seed=seed)
-        hs, summary = refine_handles(hs, canonical, settings)
-        hs.meta["refine"] = summary
+    parsed = parse_surface(model, points, up, seed=seed, refine=settings)  # the model sees +Y up
+    hs, note = parsed.handles, ""
+    if parsed.refined is not None:
+        hs, summary = parsed.refined, parsed.refined.meta["refine"]
         before, after = summary["objective_before"], summary["objective_after"]
         note = "; nothing to refine" if before is None else (
             f"; refined: objective {before:.4f} -> {after:.4f}, {len(summary['pruned'])} pruned")
-    hs.frame = frame.then(q.T)
     hs.meta["source"] = str(source)
     if name:
         hs.meta["model"] = name
