@@ -1,7 +1,7 @@
 """Contact sheets for labelling up axes by eye (``src/shapehandles/orient/labels.json``).
 
 Each mesh is one row of three orthographic point projections whose vertical is +X, +Y and +Z of
-the file (up on the page is that axis's positive direction; points shaded by depth, nearer darker).
+the file (up on the page is that axis's positive direction; points coloured by the third coordinate).
 The labeller picks the panel in which the shape stands upright, or hangs upside down (then the
 axis's negative), and leaves out meshes whose up axis is unclear.
 
