@@ -81,12 +81,17 @@ def parse_all(model, shapes, work: Path, steps: int, up: str) -> dict[str, float
 
 
 def evaluate(pred: Path, gt: Path) -> dict[str, float]:
+    """``shapehandles evaluate``'s means over the meshes it could score, and the ids it could not
+    (exit 2 with a report: a mesh without an inside has no IoU under protocol v1)."""
     out = pred.parent / f"{pred.name}_report.json"
-    subprocess.run([sys.executable, "-m", "shapehandles.cli.main", "evaluate", "--pred", str(pred), "--gt", str(gt),
-                    "--out", str(out), "--quiet"], check=True, capture_output=True)
-    rows = json.loads(out.read_text())["rows"]
+    run = subprocess.run([sys.executable, "-m", "shapehandles.cli.main", "evaluate", "--pred", str(pred), "--gt",
+                          str(gt), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    if run.returncode not in (0, 2) or not out.is_file():
+        raise SystemExit(f"evaluate failed on {pred}: {run.stderr.strip()[-500:]}")
+    report = json.loads(out.read_text())
+    rows = report["rows"]
     mean = {k: float(np.mean([r[k] for r in rows])) for k in ("iou", "chamfer_l1", "fscore", "handles")}
-    return {**mean, "n": len(rows)}
+    return {**mean, "n": len(rows), "failed": sorted(f["id"] for f in report.get("failed", []))}
 
 
 def main() -> None:
@@ -149,6 +154,10 @@ def write_section(label, args, category, handle_type, steps, scores, seconds, n)
         lines.append(f"| {text} | {s['iou']:.3f} | {s['chamfer_l1']:.4f} | {s['fscore']:.3f} | {s['handles']:.1f}"
                      f" | {'' if sec is None else f'{sec:.2f}'} | {s['iou'] / sup:.2f} |")
     paper = next((PAPER[(c, handle_type)] for c in category.split("/") if (c, handle_type) in PAPER), None)
+    failed = sorted({i for s in scores.values() for i in s["failed"]})
+    if failed:
+        lines += ["", f"Scored on {scores['parse']['n']} of the {n}: protocol v1 cannot score a mesh without an inside"
+                  f" ({', '.join(failed)})."]
     lines += ["", f"The paper's Table 1, as reported (its data and protocol): {paper if paper else 'none'}.", ""]
     text = RESULTS.read_text() if RESULTS.exists() else "# Table 1 on real meshes\n\n"
     text = re.sub(rf"{re.escape(head)}\n.*?(?=\n## |\Z)", "", text, flags=re.S).rstrip("\n") + "\n\n"

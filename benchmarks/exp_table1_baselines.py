@@ -184,15 +184,23 @@ def reported(category: str, role: str, family: str) -> tuple[float, str] | None:
     return (numbers[category], who) if role == "unsupervised" and category in numbers else None
 
 
-def run_table(category: str, shapes, methods: list[Parser | Fit], work: Path) -> list[Row]:
-    """Every method on every ``(stem, record, mesh)``: its rows' mean scores; handle files under ``work``."""
+def run_table(category: str, shapes, methods: list[Parser | Fit], work: Path) -> tuple[list[Row], list[str]]:
+    """Every method on every ``(stem, record, mesh)``: its rows' mean scores (handle files under
+    ``work``) and the stems left out because protocol v1 cannot score their mesh (no inside)."""
     from shapehandles.data.meshes import load_mesh
-    from shapehandles.eval.evaluator import evaluate_pair
+    from shapehandles.eval.evaluator import evaluate_pair, gt_occupancy
     from shapehandles.eval.shapes import Shape
 
     scores: dict[str, list[dict]] = {label: [] for m in methods for label, _ in m.rows()}
+    unscorable = []
     for stem, record, mesh in shapes:
         gt = Shape(mesh, mesh=load_mesh(mesh))
+        try:
+            gt_occupancy(gt)
+        except ShapeHandlesError as e:
+            print(f"{stem:>12s}  left out: {e}", flush=True)
+            unscorable.append(stem)
+            continue
         for m in methods:
             for (label, _), (hs, seconds) in zip(m.rows(), m.run(record, mesh)):
                 save_handles(hs, work / slug(label) / f"{stem}.json")
@@ -201,9 +209,10 @@ def run_table(category: str, shapes, methods: list[Parser | Fit], work: Path) ->
                 print(f"{stem:>12s}  {label:32s} IoU {row['iou']:.3f}  voxel {row['voxel_iou']:.3f}  "
                       f"CD-L1 {row['chamfer_l1']:.4f}  F {row['fscore']:.3f}  {row['handles']:2d} handles  "
                       f"{seconds:5.2f} s", flush=True)
-    return [Row(label, m.family, m.role, refined, {k: statistics.mean(r[k] for r in scores[label]) for k in METRICS},
+    rows = [Row(label, m.family, m.role, refined, {k: statistics.mean(r[k] for r in scores[label]) for k in METRICS},
                 None if refined else reported(category, m.role, m.family))
             for m in methods for label, refined in m.rows()]
+    return rows, unscorable
 
 
 def slug(label: str) -> str:
@@ -238,7 +247,9 @@ def section(category: str, command: str, meta: dict, rows: list[Row]) -> str:
              f"{meta['load'][0]:.1f} at the start, {meta['load'][1]:.1f} at the end (shared with other jobs). "
              "Protocol v1 against the meshes (`evaluate_pair`, as `shapehandles evaluate`); Chamfer-L1 in the "
              "canonical frame (radius 1). *As reported*: the paper's or the baseline paper's own number for this "
-             "category and kind of method, on their data and protocol, not comparable cell for cell with ours.", "",
+             "category and kind of method, on their data and protocol, not comparable cell for cell with ours."
+             + (f" Left out, because protocol v1 cannot score a mesh without an inside: {', '.join(meta['unscorable'])}."
+                if meta.get("unscorable") else ""), "",
              "| method | IoU | voxel IoU | Chamfer-L1 | F-score@0.02 | handles | s / shape | as reported (their data, protocol) |",
              "|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
@@ -316,8 +327,10 @@ def main(argv: list[str] | None = None) -> None:
     steps = RefineSettings().steps if args.refine else None
     methods = [build(m, args.up, steps, args.max_handles) for m in args.method]
     load0 = os.getloadavg()[0]
-    rows = run_table(args.category, shapes, methods, args.work)
-    meta = {"n": len(shapes), "split": args.split, "up": args.up, "machine": machine(),
+    rows, unscorable = run_table(args.category, shapes, methods, args.work)
+    if len(unscorable) == len(shapes):
+        raise SystemExit("protocol v1 can score none of the held-out meshes (each has no inside)")
+    meta = {"n": len(shapes) - len(unscorable), "unscorable": unscorable, "split": args.split, "up": args.up, "machine": machine(),
             "load": (load0, os.getloadavg()[0]), "data": " + ".join(f"`{d.name}`" for d in args.data),
             "categories": "/".join(sorted({str(load_handles(f).meta.get("category", "?")) for _, f, _ in shapes}))}
     command = shlex.join([".venv/bin/python", "benchmarks/exp_table1_baselines.py", *(sys.argv[1:] if argv is None else argv)])

@@ -131,3 +131,21 @@ def test_results_file_holds_each_category_once_in_order(tmp_path_factory, order)
     assert sections(text) == [c for c in bl.CATEGORIES if c in order]
     last = {cat: k for k, cat in enumerate(order)}
     assert set(re.findall(r"^\| (fit \d+) \|", text, re.M)) == {f"fit {k}" for k in last.values()}
+
+
+def test_a_mesh_without_an_inside_is_left_out_and_named(setup, small_protocol, tmp_path):
+    """An open sheet has no IoU under protocol v1: the run scores the other meshes and names it."""
+    data = tmp_path / "data"
+    sheet = tmp_path / "sheet.obj"
+    sheet.write_text("v -1 0 -1\nv 1 0 -1\nv 1 0 1\nv -1 0 1\nf 1 2 3\nf 1 3 4\n")
+    for src in (setup["data"] / "shapes").glob("*.json"):
+        (data / "shapes").mkdir(parents=True, exist_ok=True)
+        (data / "shapes" / src.name).write_text(src.read_text())
+    hs = HandleSet("cuboid", np.array([[0, 0, 0, 0.5, 0.1, 0.5, 1, 0, 0, 0, 1, 0]], float), frame=Frame(),
+                   meta={"category": "chair", "split": "test", "source_path": str(sheet)})
+    save_handles(hs, data / "shapes" / "sheet.json")
+    out = tmp_path / "t.md"
+    bl.main(["--category", "chair", "--data", str(data), "--work", str(tmp_path / "w"), "--out", str(out),
+             "--max-handles", "2", "--method", "fit cuboid=fit:cuboid"])
+    text = out.read_text()
+    assert "2 held-out meshes" in text and "Left out, because protocol v1 cannot score a mesh without an inside: sheet." in text
