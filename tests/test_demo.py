@@ -75,7 +75,8 @@ def _assert_shipped_step(out: Path, summary: dict, recorded: dict) -> None:
         for mesh in (p for p in meshes if any(r["mesh"] == str(p) and r["model"] == m.name for r in recorded["rows"])):
             for suffix in (".json", ".refined.json"):
                 assert load_handles(out / "shipped" / m.name / f"{mesh.stem}{suffix}").meta["model"] == m.name
-    assert {r["model"] for r in recorded["rows"]} == {m.name for m in shipped()}
+    parsed = {r["category"] for r in recorded["rows"]}  # --quick's 2 meshes cover at most 2 categories
+    assert {r["model"] for r in recorded["rows"]} == {m.name for m in shipped() if m.card["category"] in parsed}
     for name, means in recorded["models"].items():
         rows = [r for r in recorded["rows"] if r["model"] == name]
         assert means["parse_iou"] == pytest.approx(np.mean([r["parse"]["iou"] for r in rows]))
@@ -103,7 +104,7 @@ def test_without_real_data_the_shipped_parsers_parse_procedural_meshes_and_say_s
     assert result["meshes"] == "procedural" and result["data_root"] == str(empty)
     assert "1 held-out procedural meshes" in said and f"not found at {empty}" in said, said
     assert all(not r["real"] and r["mesh"] == str(gt) for r in result["rows"])
-    for m in shipped():
+    for m in (m for m in shipped() if m.card["category"] == "chair"):
         assert (out / "shipped" / m.name / f"{chair.id}.refined.json").is_file()
     _print_shipped(result)
     printed = capsys.readouterr().out
