@@ -145,6 +145,15 @@ def test_a_card_names_its_source_and_up_axis():
     assert card_source({"command": "shapehandles train x --data D"}) == (None, "y")
 
 
+def test_a_card_prepared_from_a_folder_is_skipped_and_says_why():
+    """``prepare folder`` data have no default place, so the demo does not guess (nor claim they are missing)."""
+    card = {"name": "m", "category": "animal", "command": "shapehandles prepare folder --root T --up z -o T"}
+    model = type("M", (), {"card": card, "name": "m"})()
+    targets, notes = choose_targets([model], {"animal": [Path("x.obj")]}, False, DemoConfig(quick=True).schedule())
+    assert targets == [] and notes["animal"]["meshes"] is None and "prepare folder" in notes["animal"]["what"]
+    assert "data_missing" not in notes["animal"]
+
+
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the child")
 def test_the_background_training_dies_with_the_demo(tmp_path):
     out = tmp_path / "demo"

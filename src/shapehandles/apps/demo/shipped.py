@@ -73,6 +73,10 @@ def choose_targets(models: list, demo_meshes: dict[str, list[Path]], demo_real: 
         if source is None:
             notes[cat] = {"meshes": None, "what": "skipped: its model card names no prepared source"}
             continue
+        if source == "folder":  # a folder of meshes has no default place: the card cannot say where it was
+            notes[cat] = {"meshes": None, "what": "skipped: its model card's data were prepared from a folder of meshes"
+                                                  " (prepare folder), which the demo cannot locate"}
+            continue
         try:
             per_cat[cat] = [Target(p, cat, up, True) for p in held_out_meshes(source, cat, sched.shipped_per_category)]
             notes[cat] = {"meshes": "real", "what": f"real {source} meshes of the test split (seed {SPLIT_SEED}), --up {up}"}
