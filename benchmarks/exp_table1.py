@@ -54,6 +54,16 @@ def held_out(data: Path, split: str) -> list[tuple[str, Path, Path]]:
     return out
 
 
+def pooled(data: list[Path], split: str) -> list[tuple[str, Path, Path]]:
+    """:func:`held_out` over several datasets, or one clear line when none is left or two share a name."""
+    shapes = [s for d in data for s in held_out(d, split)]
+    if not shapes:
+        raise SystemExit(f"{' '.join(map(str, data))}: no {split} records with a mesh (meta.source_path)")
+    if len({stem for stem, _, _ in shapes}) < len(shapes):
+        raise SystemExit("two datasets hold a record of the same name: pool datasets of distinct shapes")
+    return shapes
+
+
 def turned(points: np.ndarray, record: Path, up: str) -> np.ndarray:
     """The rotation ``Q`` that ``parse --up up`` turns ``points`` by; for ``up == "record"``, the
     one ``record``'s handle file was prepared with."""
@@ -116,11 +126,7 @@ def main() -> None:
     else:
         model, label = load_checkpoint(args.checkpoint, device="cpu"), f"checkpoint `{args.checkpoint}`"
     steps = RefineSettings().steps if args.steps is None else args.steps
-    shapes = [s for d in args.data for s in held_out(d, args.split)]
-    if not shapes:
-        raise SystemExit(f"{' '.join(map(str, args.data))}: no {args.split} records with a mesh (meta.source_path)")
-    if len({stem for stem, _, _ in shapes}) < len(shapes):
-        raise SystemExit("two datasets hold a record of the same name: pool datasets of distinct shapes")
+    shapes = pooled(args.data, args.split)
     work = args.work
     shutil.rmtree(work, ignore_errors=True)
     for sub in ("gt", "supervision"):

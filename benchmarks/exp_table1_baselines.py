@@ -3,7 +3,7 @@ the same held-out real meshes, in one table per category.
 
 Every ``--method LABEL=KIND:WHAT`` runs on exactly the same meshes: the ``--split`` records (default
 ``test``) of one or more prepared datasets, pooled, that name their mesh (``meta.source_path``;
-:func:`exp_table1.held_out`). ``KIND`` is ``model`` (a shipped parser, ``shapehandles models``),
+:func:`exp_table1.pooled`). ``KIND`` is ``model`` (a shipped parser, ``shapehandles models``),
 ``checkpoint`` (a parser's run folder or checkpoint file) or ``fit`` (``shapehandles fit``'s direct
 optimisation, ``WHAT`` its primitive: ``cuboid`` or ``superquadric``). A parser sees what
 ``shapehandles parse --up U`` gives it (10,000 surface samples, seed 0, turned as
@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from exp_table1 import PAPER, SPLITS, held_out, turned  # noqa: E402
+from exp_table1 import PAPER, SPLITS, pooled, turned  # noqa: E402
 
 from shapehandles import atomic  # noqa: E402
 from shapehandles.errors import ShapeHandlesError  # noqa: E402
@@ -319,11 +319,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--method: two methods share a label")
     if args.max_handles < 1 or (args.limit is not None and args.limit < 1):
         raise SystemExit("--max-handles and --limit must be at least 1")
-    shapes = [s for d in args.data for s in held_out(d, args.split)][: args.limit]
-    if not shapes:
-        raise SystemExit(f"{' '.join(map(str, args.data))}: no {args.split} records with a mesh (meta.source_path)")
-    if len({stem for stem, _, _ in shapes}) < len(shapes):
-        raise SystemExit("two datasets hold a record of the same name: pool datasets of distinct shapes")
+    shapes = pooled(args.data, args.split)[: args.limit]
     steps = RefineSettings().steps if args.refine else None
     methods = [build(m, args.up, steps, args.max_handles) for m in args.method]
     load0 = os.getloadavg()[0]
