@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from shapehandles.apps.latent import torch_threads
 from shapehandles.fitting.refine import adam_steps
-from shapehandles.handle_file import HandleSet
+from shapehandles.handle_file import EXISTS, HandleSet
 from shapehandles.handles import HandleType, get_handle_type
 
 
@@ -85,7 +85,7 @@ def _refine(hs: HandleSet, points: np.ndarray, settings: RefineSettings) -> tupl
     pts = np.asarray(points, dtype=np.float64)
     pts = pts[rng.choice(len(pts), settings.points, replace=False)] if len(pts) > settings.points else pts
     objective = Objective(ht, pts, settings.samples, settings.seed)
-    alive = np.flatnonzero(hs.existence > 0.5)
+    alive = np.flatnonzero(hs.existence > EXISTS)
     out = HandleSet(hs.type, hs.params.copy(), hs.existence.copy(), frame=hs.frame, meta=dict(hs.meta))
     if not len(alive):
         return out, {"objective_before": None, "objective_after": None, "steps": 0, "pruned": []}

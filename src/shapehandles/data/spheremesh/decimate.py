@@ -198,7 +198,8 @@ def collapse_loop(
                 lst_len[v] += 1
     pool_used = starts[nv]
 
-    # candidate edges and the heap over them
+    # candidate edges and the heap over them; ``pu, pv`` hold the pairs still to be evaluated
+    # (first the input edges, then after each collapse the new node's edges), pushed in one place
     cap = max(2 * edges.shape[0] + 16 * nv, 16)
     cu = np.empty(cap, np.int64)
     cv = np.empty(cap, np.int64)
@@ -213,14 +214,9 @@ def collapse_loop(
     q = np.empty(4)
     out = np.empty(4)
     work = np.zeros((8, 4))
-    for e in range(edges.shape[0]):
-        u, v = edges[e, 0], edges[e, 1]
-        cost, st = _evaluate_pair(u, v, A, b, c, sph, Q, q, out, work, _bound(mode, u, v, tau, wlo, whi), reg)
-        stages[st] += 1
-        cu[ncand], cv[ncand], ccost[ncand] = u, v, cost
-        cs[ncand] = out
-        hsize = _heap_push(heap, hkey, hsize, ncand, cost)
-        ncand += 1
+    pu = edges[:, 0].copy()
+    pv = edges[:, 1].copy()
+    npend = edges.shape[0]
 
     children = np.empty((nv, 2), np.int64)
     spheres = np.empty((nv, 4))
@@ -229,7 +225,26 @@ def collapse_loop(
     nalive = nv
     k = 0
     tmp = np.empty(64, np.int64)
-    while nalive > stop_count and hsize > 0:
+    while True:
+        need = ncand + npend
+        if need > cu.shape[0]:
+            cu = _grow(cu, need)
+            cv = _grow(cv, need)
+            cs = _grow(cs, need)
+            ccost = _grow(ccost, need)
+            heap = _grow(heap, need)
+            hkey = _grow(hkey, need)
+        for e in range(npend):
+            u, v = pu[e], pv[e]
+            cost, st = _evaluate_pair(u, v, A, b, c, sph, Q, q, out, work, _bound(mode, u, v, tau, wlo, whi), reg)
+            stages[st] += 1
+            cu[ncand], cv[ncand], ccost[ncand] = u, v, cost
+            cs[ncand] = out
+            hsize = _heap_push(heap, hkey, hsize, ncand, cost)
+            ncand += 1
+        npend = 0
+        if nalive <= stop_count or hsize == 0:
+            break
         item, hsize = _heap_pop(heap, hkey, hsize)
         u, v = cu[item], cv[item]
         if not (alive[u] and alive[v]):
@@ -301,7 +316,9 @@ def collapse_loop(
         lst_len[w] = n_kept
         pool_used += n_kept
 
-        # new candidate edges from w to each distinct neighbour
+        # the pairs of w with each distinct live neighbour, evaluated at the loop's top
+        pu = _grow(pu, 3 * n_kept)
+        pv = _grow(pv, 3 * n_kept)
         for j in range(lst_start[w], lst_start[w] + n_kept):
             f = pool[j]
             for t in range(3):
@@ -309,20 +326,8 @@ def collapse_loop(
                 if x == w or stamp[x] == w or not alive[x]:
                     continue
                 stamp[x] = w
-                if ncand >= cu.shape[0]:
-                    need = ncand + 1
-                    cu = _grow(cu, need)
-                    cv = _grow(cv, need)
-                    cs = _grow(cs, need)
-                    ccost = _grow(ccost, need)
-                    heap = _grow(heap, need)
-                    hkey = _grow(hkey, need)
-                cost, st = _evaluate_pair(w, x, A, b, c, sph, Q, q, out, work, _bound(mode, w, x, tau, wlo, whi), reg)
-                stages[st] += 1
-                cu[ncand], cv[ncand], ccost[ncand] = w, x, cost
-                cs[ncand] = out
-                hsize = _heap_push(heap, hkey, hsize, ncand, cost)
-                ncand += 1
+                pu[npend], pv[npend] = w, x
+                npend += 1
     return children[:k].copy(), spheres[:k].copy(), costs[:k].copy(), stages
 
 
