@@ -24,10 +24,11 @@ from PIL import Image
 from shapehandles.apps.demo.background import background_training
 from shapehandles.apps.demo.config import QUICK, DemoConfig
 from shapehandles.apps.demo.pipeline import _print_shipped, run, shipped_step
-from shapehandles.apps.demo.shipped import card_source, choose_targets
+from shapehandles.apps.demo.shipped import card_held_out, card_source, choose_targets
 from shapehandles.apps.refine import RefineSettings
 from shapehandles.data.prepare import list_source
 from shapehandles.data.sources import procedural
+from shapehandles.data.sources.base import seeded_split
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import load_handles
 from shapehandles.inference import load_checkpoint
@@ -152,6 +153,36 @@ def test_a_card_prepared_from_a_folder_is_skipped_and_says_why():
     targets, notes = choose_targets([model], {"animal": [Path("x.obj")]}, False, DemoConfig(quick=True).schedule())
     assert targets == [] and notes["animal"]["meshes"] is None and "prepare folder" in notes["animal"]["what"]
     assert "data_missing" not in notes["animal"]
+
+
+def test_a_card_held_out_field_finds_folder_data_under_the_data_root(tmp_path, monkeypatch):
+    """``held_out`` says where ``prepare folder`` data lie: the test split of each entry in turn (one without
+    data passed over), each mesh turned by its entry's ``--up``; never a training shape."""
+    names = [f"pose{i}" for i in range(400) if seeded_split(f"pose{i}", 0) == "test"][:3]
+    trained = next(f"pose{i}" for i in range(400) if seeded_split(f"pose{i}", 0) == "train")
+    zoo = tmp_path / "data" / "zoo"
+    zoo.mkdir(parents=True)
+    for name in [*names, trained]:
+        trimesh.creation.box().export(zoo / f"{name}.obj")
+    monkeypatch.setenv("SHAPEHANDLES_DATA", str(tmp_path / "data"))
+    card = {"name": "m", "category": "animal", "command": "shapehandles prepare folder --root Z --up z -o Z",
+            "held_out": [{"source": "folder", "root": "absent", "category": "animal", "up": "x"},
+                         {"source": "folder", "root": "zoo", "category": "animal", "up": "z"}]}
+    model = SimpleNamespace(card=card, name="m")
+    targets, notes = choose_targets([model], {}, False, DemoConfig().schedule())
+    assert len(targets) == DemoConfig().schedule().shipped_per_category == 2
+    assert {t.path.stem for t in targets} <= set(names) and all(t.up == "z" and t.real for t in targets)
+    assert notes["animal"]["meshes"] == "real" and "zoo (--up z)" in notes["animal"]["what"]
+    card["held_out"] = card["held_out"][:1]  # only absent data: the demo's stand-ins, said so
+    targets, notes = choose_targets([model], {"animal": [zoo / f"{trained}.obj"]}, False, DemoConfig().schedule())
+    assert [t.real for t in targets] == [False] and notes["animal"]["data_missing"]
+
+
+@pytest.mark.parametrize("bad", [[], [{"root": "x"}], [{"source": "folder"}], [{"source": "psb", "split": "all"}], "psb"])
+def test_a_bad_held_out_field_is_one_clear_line(bad):
+    with pytest.raises(ShapeHandlesError, match="held_out must be a list"):
+        card_held_out({"name": "m", "held_out": bad})
+    assert card_held_out({"name": "m"}) is None
 
 
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the child")

@@ -123,6 +123,16 @@ def test_every_shipped_model_matches_its_card_and_parses_a_procedural_chair(toy,
     assert np.isfinite(hs.params).all()
 
 
+@pytest.mark.parametrize("name", [m.name for m in shipped(PACKAGE)])
+def test_every_shipped_card_says_where_the_demo_finds_its_held_out_meshes(name):
+    """A ``held_out`` field parses, or the card's command prepares a source the demo can list itself."""
+    from shapehandles.apps.demo.shipped import card_held_out, card_source
+
+    card = next(m for m in shipped(PACKAGE) if m.name == name).card
+    entries = card_held_out(card)
+    assert entries or card_source(card)[0] not in (None, "folder"), f"{name}: the demo cannot find its held-out meshes"
+
+
 def test_ship_script_fills_the_card_from_the_checkpoint_and_halves_the_weights(toy):
     from shapehandles.inference import load_checkpoint
 

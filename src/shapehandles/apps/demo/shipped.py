@@ -1,9 +1,11 @@
 """The demo's step 4: the shipped parsers (:mod:`shapehandles.pretrained`) on held-out meshes.
 
-Each shipped model's category gets a few meshes of the data its model card names (``prepare
-SOURCE`` in its command) from that command's *test* split (seed 0), so no result is a shape the
-model trained on. Where that data is not found, the demo's own held-out shapes of the category
-stand in, labelled as such (procedural, not real); a card naming no source skips its category.
+Each shipped model's category gets a few meshes of the data its model card names from their *test*
+split (seed 0), so no result is a shape the model trained on: its ``held_out`` field (where
+``prepare folder`` data lie under the data root) or else the ``prepare SOURCE`` of its command.
+Where that data is not found, the demo's own held-out shapes of the category stand in, labelled as
+such (procedural, not real); a card naming no source, or only a folder it cannot locate, skips its
+category.
 Every mesh is parsed by every model of its category as ``shapehandles parse --category C
 --handles H --up U --refine`` parses it, and both files are scored against the mesh by the
 evaluator (IoU on the protocol's 100k points; Chamfer / F-score on the demo's 10k samples).
@@ -27,6 +29,7 @@ from shapehandles.handle_file import HandleSet, save_handles
 
 NUM_SAMPLES = 10_000  # parse's --num-samples default
 SPLIT_SEED = 0  # the shipped models' cards: the seeded split of prepare, seed 0
+HELD_OUT_KEYS = {"source", "root", "category", "category_map", "up"}
 
 
 @dataclass(frozen=True)
@@ -47,17 +50,54 @@ def card_source(card: dict[str, Any]) -> tuple[str | None, str]:
     return (source.group(1) if source else None), (up.group(1) if up else "y")
 
 
-def held_out_meshes(source: str, category: str, n: int) -> list[Path]:
-    """The first ``n`` mesh files of ``source``'s ``category`` in the test split, or one clear line."""
+def card_held_out(card: dict[str, Any]) -> list[dict[str, str]] | None:
+    """The card's ``held_out`` field: a list of ``{"source", "up"}`` with, for ``folder``, ``"root"``
+    (a folder under the data root) and ``"category"`` or ``"category_map"`` as ``prepare folder`` took
+    them; None when the card has none (its command's source is used). One clear line for a bad one."""
+    entries = card.get("held_out")
+    if entries is None:
+        return None
+    ok = isinstance(entries, list) and entries and all(
+        isinstance(e, dict) and isinstance(e.get("source"), str) and set(e) <= HELD_OUT_KEYS
+        and (e["source"] != "folder" or isinstance(e.get("root"), str)) for e in entries)
+    if not ok:
+        raise ShapeHandlesError(f"model card {card.get('name')!r}: held_out must be a list of objects with a source "
+                                f"(and a root for a folder), keys among {', '.join(sorted(HELD_OUT_KEYS))}")
+    return entries
+
+
+def held_out_meshes(entry: dict[str, str], category: str, n: int) -> list[Path]:
+    """The first ``n`` mesh files of ``category`` in the test split of one source (a :func:`card_held_out`
+    entry; ``root`` under the data root), or one clear line."""
     from shapehandles.data.meshes import MESH_SUFFIXES
+    from shapehandles.data.paths import data_root
     from shapehandles.data.prepare import list_source, shape_split
 
-    _, items = list_source(source, categories=(category,))
+    root = data_root() / entry["root"] if "root" in entry else None
+    naming = {k: entry[k] for k in ("category", "category_map") if k in entry}
+    _, items = list_source(entry["source"], root=root, categories=(category,), **naming)
     paths = [Path(it.path) for it in items if shape_split(it, SPLIT_SEED)[0] == "test"
              and Path(it.path).suffix.lower() in MESH_SUFFIXES]
     if not paths:
-        raise ShapeHandlesError(f"no held-out {category} meshes in {source}")
+        raise ShapeHandlesError(f"no held-out {category} meshes in {entry.get('root', entry['source'])}")
     return paths[:n]
+
+
+def _real_targets(entries: list[dict[str, str]], category: str, n: int) -> list[Target]:
+    """Up to ``n`` held-out meshes from the entries in order, each turned by its entry's ``--up``; an
+    entry whose data are absent is passed over, and when none has any, the first one's line is raised."""
+    out: list[Target] = []
+    missing: list[ShapeHandlesError] = []
+    for entry in entries:
+        try:
+            out += [Target(p, category, entry.get("up", "y"), True) for p in held_out_meshes(entry, category, n - len(out))]
+        except ShapeHandlesError as e:
+            missing.append(e)
+        if len(out) >= n:
+            break
+    if not out and missing:
+        raise missing[0]
+    return out
 
 
 def choose_targets(models: list, demo_meshes: dict[str, list[Path]], demo_real: bool,
@@ -69,17 +109,22 @@ def choose_targets(models: list, demo_meshes: dict[str, list[Path]], demo_real: 
     per_cat: dict[str, list[Target]] = {}
     notes: dict[str, dict[str, Any]] = {}
     for cat in dict.fromkeys(m.card["category"] for m in models):
-        source, up = card_source(next(m.card for m in models if m.card["category"] == cat))
-        if source is None:
-            notes[cat] = {"meshes": None, "what": "skipped: its model card names no prepared source"}
-            continue
-        if source == "folder":  # a folder of meshes has no default place: the card cannot say where it was
-            notes[cat] = {"meshes": None, "what": "skipped: its model card's data were prepared from a folder of meshes"
-                                                  " (prepare folder), which the demo cannot locate"}
-            continue
+        card = next(m.card for m in models if m.card["category"] == cat)
+        entries = card_held_out(card)
+        if entries is None:
+            source, up = card_source(card)
+            if source is None:
+                notes[cat] = {"meshes": None, "what": "skipped: its model card names no prepared source"}
+                continue
+            if source == "folder":  # a folder of meshes has no default place: the card does not say where it was
+                notes[cat] = {"meshes": None, "what": "skipped: its model card's data were prepared from a folder of"
+                                                      " meshes (prepare folder) and it has no held_out field to find them"}
+                continue
+            entries = [{"source": source, "up": up}]
         try:
-            per_cat[cat] = [Target(p, cat, up, True) for p in held_out_meshes(source, cat, sched.shipped_per_category)]
-            notes[cat] = {"meshes": "real", "what": f"real {source} meshes of the test split (seed {SPLIT_SEED}), --up {up}"}
+            per_cat[cat] = _real_targets(entries, cat, sched.shipped_per_category)
+            where = ", ".join(f"{e.get('root', e['source'])} (--up {e.get('up', 'y')})" for e in entries)
+            notes[cat] = {"meshes": "real", "what": f"real meshes of the test split (seed {SPLIT_SEED}) of {where}"}
         except ShapeHandlesError as e:
             per_cat[cat] = [Target(p, cat, "y", demo_real) for p in demo_meshes.get(cat, [])[: sched.shipped_per_category]]
             kind = "real" if demo_real else "procedural"
