@@ -7,6 +7,8 @@ import os
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import tol
 from shapehandles.data.meshes import load_mesh, mesh_from_arrays, normalise, sample_surface
@@ -180,3 +182,56 @@ def test_an_all_quad_obj_keeps_each_quads_triangles_together(tmp_path):
     # a triangle file needs no map
     box.export(tmp_path / "tri.obj")
     assert load_mesh(tmp_path / "tri.obj").face_map is None
+
+
+def _obj_text(v: np.ndarray, f: np.ndarray, style: int) -> str:
+    """One OBJ of ``v`` and triangles ``f`` in a writer's style: plain, ``a/t/n`` corners, normals and
+    comments between the lines, relative (negative) indices, vertex colours, or indented lines."""
+    vl = [f"v {x:.9g} {y:.9g} {z:.9g}" + (" 0.5 0.5 0.5" if style == 4 else "") for x, y, z in v]
+    if style == 1:
+        fl = [" ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in t) for t in f]
+    elif style == 3:
+        fl = [" ".join(str(i - len(v)) for i in t) for t in f]
+    else:
+        fl = [" ".join(str(i + 1) for i in t) for t in f]
+    lines = vl + ["vn 0 0 1", "# faces follow", "g part"] * (style == 2) + [("  " if style == 5 else "") + "f " + x for x in fl]
+    return "\n".join(lines) + "\n"
+
+
+@given(seed=st.integers(0, 10_000), style=st.integers(0, 5))
+@settings(max_examples=40, deadline=None)
+def test_the_numpy_obj_reader_matches_the_line_reader(seed, style):
+    """``_read_obj_triangles`` (the fast path) gives exactly what ``read_obj_polygons`` (the line-by-line
+    reference) gives, or declines (None) and leaves the file to it."""
+    from shapehandles.data.meshes import _read_obj_triangles
+    from shapehandles.data.polygons import read_obj_polygons
+
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(int(rng.integers(3, 30)), 3))
+    f = rng.integers(0, len(v), size=(int(rng.integers(1, 40)), 3))
+    data = _obj_text(v, f, style).encode()
+    ref_v, ref_f = read_obj_polygons(data, "x.obj")
+    fast = _read_obj_triangles(data)
+    if style in (3, 4, 5):
+        assert fast is None
+    else:
+        assert fast is not None
+    if fast is not None:
+        np.testing.assert_array_equal(fast[0], ref_v)
+        np.testing.assert_array_equal(fast[1], np.array(ref_f))
+    np.testing.assert_array_equal(np.array(ref_f), f)
+
+
+def test_reading_an_obj_or_off_imports_no_trimesh(tmp_path):
+    """Parsing a user's OBJ or OFF pays for neither trimesh nor SciPy (about 1.2 s of start-up)."""
+    import subprocess
+    import sys
+
+    box = trimesh.creation.box()
+    box.export(tmp_path / "a.obj")
+    box.export(tmp_path / "b.off")
+    code = ("import sys; from shapehandles.data.meshes import load_mesh; "
+            f"[load_mesh(p) for p in ({str(tmp_path / 'a.obj')!r}, {str(tmp_path / 'b.off')!r})]; "
+            "print(sorted(m for m in ('trimesh', 'scipy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -1,7 +1,9 @@
 """Mesh loading, the canonical frame and surface sampling.
 
-:func:`load_mesh` reads OBJ, OFF, PLY, STL, GLB/GLTF with trimesh (no processing, so face
-order - which per-face segmentations index - is kept), checks it, drops unreferenced
+:func:`load_mesh` reads OBJ and OFF itself (numpy for plain triangle files, else line by line) and
+PLY, STL, GLB/GLTF with trimesh (no processing), so face order - which per-face segmentations
+index - is kept, and parsing an OBJ or OFF never imports trimesh and SciPy (about 1.2 s of CPU);
+it checks the mesh, drops unreferenced
 vertices and maps it into the canonical frame of ``shared/docs/protocol.md``: bounding-box
 centre at the origin, farthest vertex at distance 1, +Y up. ``Mesh.frame`` maps back to the file's
 coordinates (``x_source = scale * R x + center``). Non-watertight meshes are fine.
@@ -16,12 +18,13 @@ which of the file's faces each triangle comes from.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from shapehandles.data.polygons import FaceMap, fan_triangulate, obj_face_lines, read_obj_polygons, read_off_polygons
+from shapehandles.data.polygons import FaceMap, fan_triangulate, read_obj_polygons, read_off_polygons
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import Frame
 from shapehandles.handles import sample_triangles
@@ -191,6 +194,34 @@ def _read_off_triangles(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     return nums[: 3 * nv].reshape(nv, 3), faces[:, 1:].astype(np.int64)
 
 
+_OBJ_INDENTED = re.compile(rb"(?:^|\n)[ \t]+[vf][ \t]")
+_OBJ_SLASHED = re.compile(rb"/\S*")
+
+
+def _read_obj_triangles(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """Fast path for the common OBJ of triangles (``v x y z`` and ``f a b c`` lines, positive
+    indices, ``a/t/n`` allowed): ``None`` for anything else (comments inside them, colours,
+    polygons, relative indices, continued or indented lines), which the line reader then handles."""
+    if b"\\\n" in data or b"\\\r\n" in data or _OBJ_INDENTED.search(data):
+        return None
+    lines = data.splitlines()
+    v = [line[2:] for line in lines if line[:2] in (b"v ", b"v\t")]
+    f = [line[2:] for line in lines if line[:2] in (b"f ", b"f\t")]
+    if not v or not f:
+        return None
+    vblob, fblob = b" ".join(v), b" ".join(f)
+    if b"#" in vblob or b"#" in fblob or any(len(q.split()) != 3 for q in f):
+        return None
+    try:
+        xyz = np.fromstring(vblob.decode("ascii"), sep=" ")  # stops at the first non-number
+        idx = np.fromstring(_OBJ_SLASHED.sub(b"", fblob).decode("ascii"), dtype=np.int64, sep=" ")
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if len(xyz) != 3 * len(v) or len(idx) != 3 * len(f) or idx.min() < 1:
+        return None
+    return xyz.reshape(-1, 3), idx.reshape(-1, 3) - 1
+
+
 def read_polygon_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, FaceMap | None]:
     """Read a mesh file's raw vertices and triangles (source coordinates, file face order), checked,
     and the map from triangles to the file's faces when it has polygons (``None``: one triangle each)."""
@@ -210,6 +241,14 @@ def read_polygon_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, 
         polygons = read_off_polygons(data)
         if polygons is not None:
             return _triangulated(*polygons, str(p))
+    if suffix == ".obj":
+        fast = _read_obj_triangles(data)
+        if fast is not None:
+            return (*check_mesh(*fast, str(p)), None)
+        vertices, polygons = read_obj_polygons(data, str(p))
+        if polygons and all(len(q) == 3 for q in polygons):
+            return (*check_mesh(vertices, np.array(polygons, dtype=np.int64), str(p)), None)
+        return _triangulated(vertices, polygons, str(p))
     import trimesh
 
     try:
@@ -219,8 +258,6 @@ def read_polygon_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, 
         raise ShapeHandlesError(f"cannot read {p} as {suffix[1:].upper()} ({type(e).__name__}: {msg})") from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise ShapeHandlesError(f"{p} holds no triangle mesh (got {type(loaded).__name__})")
-    if suffix == ".obj" and len(loaded.faces) != obj_face_lines(data):  # polygons: trimesh regroups them
-        return _triangulated(*read_obj_polygons(data, str(p)), str(p))
     return (*check_mesh(loaded.vertices, loaded.faces, str(p)), None)
 
 

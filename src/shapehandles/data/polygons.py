@@ -4,7 +4,8 @@ map from every triangle back to the file's face.
 Per-face labels (a PSB-style ``.seg``) index the file's faces, so a quad or pentagon must
 take its label to all of its triangles. trimesh triangulates polygons too, but regroups them
 (all quads' first halves, then their second halves) and cannot read mixed-size OFF polygons,
-so these two text formats are parsed here whenever a face is not a triangle.
+so these two text formats are parsed here (``data.meshes`` reads every OBJ through here when it
+is not a plain triangle file).
 """
 
 from __future__ import annotations
@@ -40,14 +41,6 @@ def fan_triangulate(polygons: list[list[int]]) -> tuple[np.ndarray, FaceMap | No
     tris = [(p[0], p[j], p[j + 1]) for p in polygons for j in range(1, len(p) - 1)]
     source = np.repeat(np.arange(len(polygons), dtype=np.int64), np.maximum(sizes - 2, 0))
     return np.array(tris, dtype=np.int64).reshape(-1, 3), FaceMap(source, len(polygons))
-
-
-def obj_face_lines(data: bytes) -> int:
-    """How many face lines (``f`` and a blank at the start of a line) an OBJ file has. When trimesh
-    gives another number of triangles, some face is not a triangle: a test at C speed (0.13 s on a
-    53 MB file, where a regular expression over its lines took 2.8 s)."""
-    text = b"\n" + data
-    return text.count(b"\nf ") + text.count(b"\nf\t")
 
 
 def read_obj_polygons(data: bytes, where: str) -> tuple[np.ndarray, list[list[int]]]:
