@@ -212,7 +212,7 @@ def test_the_numpy_obj_reader_matches_the_line_reader(seed, style):
     data = _obj_text(v, f, style).encode()
     ref_v, ref_f = read_obj_polygons(data, "x.obj")
     fast = _read_obj_triangles(data)
-    if style in (3, 4, 5):
+    if style in (3, 5):
         assert fast is None
     else:
         assert fast is not None

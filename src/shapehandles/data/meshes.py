@@ -199,9 +199,10 @@ _OBJ_SLASHED = re.compile(rb"/\S*")
 
 
 def _read_obj_triangles(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
-    """Fast path for the common OBJ of triangles (``v x y z`` and ``f a b c`` lines, positive
-    indices, ``a/t/n`` allowed): ``None`` for anything else (comments inside them, colours,
-    polygons, relative indices, continued or indented lines), which the line reader then handles."""
+    """Fast path for the common OBJ of triangles (``v x y z`` lines, or all with the same extra
+    numbers such as colours, and ``f a b c`` lines, positive indices, ``a/t/n`` allowed): ``None``
+    for anything else (comments inside them, polygons, relative indices, continued or indented
+    lines), which the line reader then handles."""
     if b"\\\n" in data or b"\\\r\n" in data or _OBJ_INDENTED.search(data):
         return None
     lines = data.splitlines()
@@ -210,16 +211,18 @@ def _read_obj_triangles(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     if not v or not f:
         return None
     vblob, fblob = b" ".join(v), b" ".join(f)
-    if b"#" in vblob or b"#" in fblob or any(len(q.split()) != 3 for q in f):
+    per_vertex = len(v[0].split())  # 3, or more with a w or colours: the line reader keeps x y z too
+    if (b"#" in vblob or b"#" in fblob or per_vertex < 3 or any(len(q.split()) != per_vertex for q in v)
+            or any(len(q.split()) != 3 for q in f)):
         return None
     try:
         xyz = np.fromstring(vblob.decode("ascii"), sep=" ")  # stops at the first non-number
         idx = np.fromstring(_OBJ_SLASHED.sub(b"", fblob).decode("ascii"), dtype=np.int64, sep=" ")
     except (ValueError, UnicodeDecodeError):
         return None
-    if len(xyz) != 3 * len(v) or len(idx) != 3 * len(f) or idx.min() < 1:
+    if len(xyz) != per_vertex * len(v) or len(idx) != 3 * len(f) or idx.min() < 1:
         return None
-    return xyz.reshape(-1, 3), idx.reshape(-1, 3) - 1
+    return xyz.reshape(-1, per_vertex)[:, :3].copy(), idx.reshape(-1, 3) - 1
 
 
 def read_polygon_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, FaceMap | None]:
