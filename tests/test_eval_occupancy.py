@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -115,3 +117,30 @@ def test_owner_excludes_own_handle():
 def test_empty_handle_set_occupies_nothing():
     hs = HandleSet("cuboid", _random_cuboids(3, 0), existence=[0.1, 0.5, 0.2])
     assert not handles_occupancy(hs, _points(1000)).any()
+
+
+def test_a_ground_truth_computes_its_occupancy_and_samples_once(monkeypatch):
+    """A Shape scored against many predictions reuses its occupancy and surface samples: the same
+    values as computing them afresh, computed once, and read-only so no caller can change them."""
+    import trimesh
+
+    from shapehandles.data.meshes import mesh_from_arrays
+    from shapehandles.eval import shapes
+    from shapehandles.eval.evaluator import _indices
+    from shapehandles.eval.protocol import Protocol
+
+    box = trimesh.creation.box()
+    gt = shapes.Shape(Path("box.obj"), mesh=mesh_from_arrays(box.vertices, box.faces))
+    vol, _ = _indices(Protocol())
+    calls = []
+    real = shapes.mesh_occupancy
+    monkeypatch.setattr(shapes, "mesh_occupancy", lambda *a: calls.append(1) or real(*a))
+    first, again = gt.occupancy(vol), gt.occupancy(vol)
+    assert again is first and len(calls) == 1
+    np.testing.assert_array_equal(first, real(gt.mesh.vertices, gt.mesh.faces, vol.points))
+    s1, s2 = gt.surface(500, 3), gt.surface(500, 3)
+    assert s2 is s1 and not np.array_equal(gt.surface(500, 4), s1)
+    with pytest.raises(ValueError):
+        first[0] = not first[0]
+    with pytest.raises(ValueError):
+        s1[0, 0] = 5.0

@@ -12,7 +12,7 @@ axis (``up``) sets its frame's rotation (:func:`shapehandles.data.meshes.load_me
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,8 @@ class Shape:
     path: Path
     mesh: Mesh | None = None
     handles: HandleSet | None = None
+    # occupancies and surface samples already computed: a ground truth is scored against many predictions
+    _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def frame(self) -> Frame | None:
@@ -45,14 +47,24 @@ class Shape:
         return str(cat) if cat is not None else None
 
     def occupancy(self, index: PointIndex) -> np.ndarray:
-        if self.mesh is not None:
-            return mesh_occupancy(self.mesh.vertices, self.mesh.faces, index.points)
-        return handles_occupancy(self.handles, index)
+        """Inside or not at ``index``'s points (computed once per index, read-only)."""
+        key = ("occupancy", id(index))
+        if key not in self._memo:
+            occ = (mesh_occupancy(self.mesh.vertices, self.mesh.faces, index.points) if self.mesh is not None
+                   else handles_occupancy(self.handles, index))
+            occ.flags.writeable = False
+            self._memo[key] = (index, occ)  # the index is held so that its id is not reused
+        return self._memo[key][1]
 
     def surface(self, n: int, seed: int) -> np.ndarray:
-        if self.mesh is not None:
-            return sample_surface(self.mesh.vertices, self.mesh.faces, n, seed).astype(np.float64)
-        return sample_handles_surface(self.handles, n, seed)
+        """``n`` seeded surface samples (computed once per ``(n, seed)``, read-only)."""
+        key = ("surface", n, seed)
+        if key not in self._memo:
+            pts = (sample_surface(self.mesh.vertices, self.mesh.faces, n, seed).astype(np.float64)
+                   if self.mesh is not None else sample_handles_surface(self.handles, n, seed))
+            pts.flags.writeable = False
+            self._memo[key] = pts
+        return self._memo[key]
 
 
 def load_shape(path: str | os.PathLike, up: str = "y") -> Shape:

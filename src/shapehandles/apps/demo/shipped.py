@@ -172,13 +172,14 @@ def parse_with_shipped(targets: list[Target], models: list, out: Path) -> list[d
     from shapehandles.inference import load_checkpoint
 
     protocol = Protocol(n_surface=DEMO_SURFACE_SAMPLES)
+    gts = {t.path: Shape(t.path, mesh=load_mesh(t.path, t.up)) for t in targets}  # each scored by every model
     rows = []
     for m in models:
         model = load_checkpoint(m.weights, device="cpu")
         folder = atomic.ensure_writable_dir(out / m.name)
         for t in (t for t in targets if t.category == m.card["category"]):
             parsed, refined, seconds = parse_like_cli(model, t.path, t.up)
-            gt = Shape(t.path, mesh=load_mesh(t.path, t.up))
+            gt = gts[t.path]
             row: dict[str, Any] = {"model": m.name, "category": t.category, "mesh": str(t.path), "up": t.up,
                                    "real": t.real, "refine_steps": seconds.pop("refine_steps"),
                                    "seconds": {k: round(v, 2) for k, v in seconds.items()}}
