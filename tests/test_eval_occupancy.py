@@ -65,9 +65,18 @@ def test_winding_number_matches_analytic_box_and_holes():
     assert np.array_equal(holed[far & ~near], truth[far & ~near])
 
 
-def test_inside_out_mesh_is_empty():
-    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
-    assert not mesh_occupancy(box.vertices, box.faces[:, ::-1], _points(5000)).any()
+def test_inside_out_parts_of_a_soup_are_inside():
+    """Soups wind their parts either way (half the INFOMR jets): the inside does not depend on it."""
+    a = trimesh.creation.box(extents=(0.8, 0.4, 0.4), transform=trimesh.transformations.translation_matrix((-0.5, 0, 0)))
+    b = trimesh.creation.box(extents=(0.4, 0.8, 0.4), transform=trimesh.transformations.translation_matrix((0.5, 0, 0)))
+    v = np.concatenate([a.vertices, b.vertices])
+    outward = np.concatenate([a.faces, b.faces + len(a.vertices)])
+    p = _points(20_000)
+    truth = mesh_occupancy(v, outward, p)
+    assert truth.sum() > 400  # 2.8 % of the cube
+    one_flipped = np.concatenate([a.faces, b.faces[:, ::-1] + len(a.vertices)])
+    assert np.array_equal(mesh_occupancy(v, one_flipped, p), truth)
+    assert np.array_equal(mesh_occupancy(v, outward[:, ::-1], p), truth)  # all inside out
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

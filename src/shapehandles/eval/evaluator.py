@@ -40,8 +40,8 @@ def gt_occupancy(gt: Shape, protocol: Protocol = PROTOCOL):
     occ = gt.occupancy(vol)
     if not occ.any():
         raise ShapeHandlesError(
-            f"{gt.path}: the ground truth occupies none of the {len(vol)} IoU points (an open or inside-out mesh, "
-            "or a shape outside the canonical frame?)"
+            f"{gt.path}: the ground truth occupies none of the {len(vol)} IoU points (an open mesh that encloses "
+            "nothing, or a shape outside the canonical frame?)"
         )
     return occ, gt.occupancy(vox)
 

@@ -24,13 +24,18 @@ from shapehandles.handle_file import EXISTS, HandleSet
 
 
 def mesh_occupancy(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, threshold: float = 0.5) -> np.ndarray:
-    """``(N,)`` bool: generalised winding number of the mesh at each point above ``threshold``."""
+    """``(N,)`` bool: the generalised winding number's magnitude above ``threshold`` at each point.
+
+    The magnitude, because the parts of a soup come in either orientation: half the INFOMR jets
+    have parts (or all faces) wound inside out, where the winding number is -1. The soup repair
+    (:mod:`shapehandles.data.repair`) reads inside the same way.
+    """
     import igl
 
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     q = np.ascontiguousarray(points, dtype=np.float64)
-    return igl.fast_winding_number(v, f, q) > threshold
+    return np.abs(igl.fast_winding_number(v, f, q)) > threshold
 
 
 class PointIndex(BoxIndex):
