@@ -130,3 +130,17 @@ def test_bad_inputs_are_refused_cleanly(tmp_path):
         assert_clean_failure(proc, *needles)
         assert proc.returncode == 2
         assert not out.exists()
+
+
+def test_cli_defaults_are_the_fit_configs():
+    """`shapehandles fit` spells its defaults out (its module must not import torch for --help): they stay FitConfig's."""
+    import inspect
+
+    from shapehandles.cli.commands.fit import main as command
+    from shapehandles.fitting.pipeline import FitConfig
+    from shapehandles.fitting.refine import RefineConfig
+
+    defaults = {k: p.default for k, p in inspect.signature(command).parameters.items()}
+    config = FitConfig()
+    assert (defaults["max_handles"], defaults["resolution"], defaults["seed"]) == (config.max_handles, config.resolution, config.seed)
+    assert defaults["steps"] == RefineConfig().steps

@@ -18,7 +18,7 @@ class FitConfig:
     """Everything the fit's result depends on (with the mesh)."""
 
     max_handles: int = 16
-    resolution: int = 40  # voxel cells along the mesh's longest side, for the decomposition
+    resolution: int = 60  # voxel cells along the longest side (decomposition): 40 lost thin wings (docs/fit.md)
     n_points: int = 40_000  # labelled occupancy points (half uniform, half near the surface)
     refine: RefineConfig = field(default_factory=RefineConfig)
     polish_steps: int = 60  # refinement steps again after pruning

@@ -39,7 +39,7 @@ class Targets:
 
 
 def make_targets(
-    vertices: np.ndarray, faces: np.ndarray, resolution: int = 40, n_points: int = 40_000, seed: int = 0
+    vertices: np.ndarray, faces: np.ndarray, resolution: int = 60, n_points: int = 40_000, seed: int = 0
 ) -> Targets:
     """Sample and label everything the fit needs from a canonical mesh (seeded)."""
     rng = np.random.default_rng(seed)

@@ -17,7 +17,7 @@ def main(
     max_handles: int = 16,
     up: UpAxis = "y",
     steps: int = 200,
-    resolution: int = 40,
+    resolution: int = 60,
     seed: int = 0,
     quiet: bool = False,
 ) -> None:
