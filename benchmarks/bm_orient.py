@@ -22,21 +22,29 @@ from shapehandles import atomic
 from shapehandles.data.paths import data_root
 from shapehandles.eval.report import machine
 from shapehandles.orient.dataset import canonical_points, labelled_meshes, split
-from shapehandles.orient.estimator import estimate_up
+from shapehandles.orient.estimator import WEIGHTS, estimate_up
 from shapehandles.orient.rotations import axis_rotations
 
 POOL_POINTS = 4096
 
 
-def score(meshes, cache: Path) -> dict[str, list[float]]:
+def score(meshes, cache: Path, weights: Path = WEIGHTS) -> dict[str, list[float]]:
     """Per mesh key, the share of the 24 rotations whose up axis is recovered."""
     g = axis_rotations()
     out = {}
     for m in meshes:
         p = canonical_points(m, POOL_POINTS, cache).astype(np.float64)
-        hits = [float(np.allclose(estimate_up(p @ r.T, seed=k).up_vector, r[:, 1])) for k, r in enumerate(g)]
+        hits = [float(np.allclose(estimate_up(p @ r.T, seed=k, weights=weights).up_vector, r[:, 1])) for k, r in enumerate(g)]
         out[m.key] = float(np.mean(hits))
     return out
+
+
+def display(path: Path) -> str:
+    """A weights path relative to the repository when it lies inside it."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def table(meshes, hits: dict[str, float], by) -> list[str]:
@@ -54,16 +62,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", type=Path, default=Path("/tmp/orient_points"))
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/orient.md"))
+    ap.add_argument("--weights", type=Path, default=WEIGHTS, help="an estimator other than the shipped one")
     args = ap.parse_args()
     load = Path("/proc/loadavg").read_text().split()[:3] if os.path.exists("/proc/loadavg") else ["?"]
     _, test = split(labelled_meshes(data_root()))
     t = time.time()
-    hits = score(test, args.cache)
+    hits = score(test, args.cache, args.weights)
     seconds = time.time() - t
     wrong = sorted((h, k) for k, h in hits.items() if h < 1)
     text = "\n".join([
         "# Up-axis estimator on held-out real meshes, under the 24 axis rotations", "",
-        "`.venv/bin/python benchmarks/bm_orient.py` (weights: `src/shapehandles/orient/weights.safetensors`; "
+        f"`.venv/bin/python benchmarks/bm_orient.py` (weights: `{display(args.weights)}`; "
         f"{len(test)} held-out meshes x 24 rotations in {seconds:.0f} s on {machine()}, load average {' '.join(load)} at the start).", "",
         "## By category", "", *table(test, hits, lambda m: m.category), "",
         "## By source folder", "", *table(test, hits, lambda m: m.folder), "",

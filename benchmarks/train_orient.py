@@ -7,9 +7,13 @@ INFOMR with ``orient/labels.json``) plus seeded procedural chairs, tables, airpl
 sample is 2048 of a shape's 4096 canonical surface points, scaled per axis by 0.85-1.15, mirrored
 across x with probability 1/2, tilted by up to 15 degrees about a random axis, turned by one of
 the 24 axis rotations (its label: where +Y went), renormalised and jittered by 0.005; the network
-sees its six axis profiles (:mod:`shapehandles.orient.features`).
+sees its six axis profiles (:mod:`shapehandles.orient.features`). One MLP is trained per seed
+(its initial weights and its batches); the shipped estimator averages the five of seeds 0-4, each
+over 24 copies of the input tilted by 10 degrees (``estimator.tilt_orbit``).
 
-    .venv/bin/python benchmarks/train_orient.py [--steps 2500] [--cache /tmp/orient_points]
+    .venv/bin/python benchmarks/train_orient.py [--steps 2500] [--seeds 0 1 2 3 4] [--cache /tmp/orient_points]
+    .venv/bin/python benchmarks/train_orient.py --seeds 0 --out A.safetensors   # members in parallel, then
+    .venv/bin/python benchmarks/train_orient.py --combine A.safetensors B.safetensors ... [--out ...]
 """
 
 from __future__ import annotations
@@ -27,13 +31,15 @@ from shapehandles.data.meshes import sample_surface
 from shapehandles.data.paths import data_root
 from shapehandles.data.procedural import CATEGORIES, generate
 from shapehandles.orient.dataset import canonical_points, labelled_meshes, split
-from shapehandles.orient.estimator import FORMAT, WEIGHTS, normalise_points
+from shapehandles.orient.estimator import FORMAT, WEIGHTS, load_estimator, normalise_points
 from shapehandles.orient.features import profiles
 from shapehandles.orient.model import UpNet
 from shapehandles.orient.rotations import axis_index, axis_rotations
 
 POOL_POINTS = 4096
 WIDTHS = (128, 64)
+SEEDS = (0, 1, 2, 3, 4)  # the shipped ensemble's members
+TILT_ORBIT_DEGREES = 10.0  # at inference, the mean over 24 copies tilted this much (estimator.tilt_orbit)
 
 
 def pools(cache: Path, procedural: int) -> list[np.ndarray]:
@@ -72,21 +78,10 @@ def batch(pools: list[np.ndarray], rng: np.random.Generator, size: int, points: 
     return torch.from_numpy(np.stack(xs).astype(np.float32)), torch.tensor(ys)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=2500)
-    ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--points", type=int, default=2048)
-    ap.add_argument("--procedural", type=int, default=60, help="procedural shapes per category")
-    ap.add_argument("--cache", type=Path, default=Path("/tmp/orient_points"))
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=WEIGHTS)
-    args = ap.parse_args()
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
-    t0 = time.time()
-    data = pools(args.cache, args.procedural)
-    print(f"{sum(len(p) for p in data)} training shapes in {len(data)} pools ({time.time() - t0:.0f} s)", flush=True)
+def train_member(data: list[np.ndarray], seed: int, args: argparse.Namespace) -> UpNet:
+    """One MLP trained from ``seed`` (its weights and its augmented batches)."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
     model = UpNet(WIDTHS)
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=args.steps)
@@ -102,15 +97,53 @@ def main() -> None:
         correct += int((logits.argmax(1) == y).sum())
         seen += len(y)
         if step % 100 == 0:
-            print(f"step {step} loss {loss.item():.3f} train acc {correct / seen:.3f} ({time.time() - t1:.0f} s)", flush=True)
+            print(f"seed {seed} step {step} loss {loss.item():.3f} train acc {correct / seen:.3f} ({time.time() - t1:.0f} s)", flush=True)
             correct = seen = 0
-    config = {"format": FORMAT, "widths": list(WIDTHS), "points": args.points,
-              "steps": args.steps, "batch": args.batch, "procedural": args.procedural, "seed": args.seed}
-    from safetensors.torch import save
+    return model
 
-    state = {k: v.detach().contiguous() for k, v in model.state_dict().items()}
-    atomic.write_bytes(args.out, save(state, metadata={"config": json.dumps(config)}))
-    print(f"wrote {args.out} ({args.out.stat().st_size} bytes) after {time.time() - t0:.0f} s")
+
+def save(members: list[UpNet], config: dict, out: Path) -> None:
+    """The ensemble as safetensors, its config as JSON metadata."""
+    from safetensors.torch import save as to_bytes
+
+    state = {f"members.{i}.{k}": v.detach().contiguous() for i, m in enumerate(members) for k, v in m.state_dict().items()}
+    atomic.write_bytes(out, to_bytes(state, metadata={"config": json.dumps({**config, "format": FORMAT, "members": len(members)})}))
+    print(f"wrote {out} ({out.stat().st_size} bytes): {len(members)} members, seeds {config['seeds']}")
+
+
+def combine(paths: list[Path], out: Path) -> None:
+    """One ensemble of the members of several weights files (members trained in parallel processes)."""
+    members, seeds, config = [], [], {}
+    for p in paths:
+        model, config = load_estimator(p)
+        members += list(model.members)
+        seeds += list(config.get("seeds", [config.get("seed")]))
+    save(members, {k: v for k, v in config.items() if k not in ("seed", "seeds")}
+         | {"seeds": seeds, "tilt_orbit_degrees": TILT_ORBIT_DEGREES}, out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=2500)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--points", type=int, default=2048)
+    ap.add_argument("--procedural", type=int, default=60, help="procedural shapes per category")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/orient_points"))
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="one ensemble member per seed")
+    ap.add_argument("--combine", type=Path, nargs="+", help="instead of training, bundle these weights files' members")
+    ap.add_argument("--out", type=Path, default=WEIGHTS)
+    args = ap.parse_args()
+    if args.combine:
+        combine(args.combine, args.out)
+        return
+    t0 = time.time()
+    data = pools(args.cache, args.procedural)
+    print(f"{sum(len(p) for p in data)} training shapes in {len(data)} pools ({time.time() - t0:.0f} s)", flush=True)
+    members = [train_member(data, seed, args) for seed in args.seeds]
+    config = {"widths": list(WIDTHS), "points": args.points, "steps": args.steps, "batch": args.batch,
+              "procedural": args.procedural, "seeds": list(args.seeds), "tilt_orbit_degrees": TILT_ORBIT_DEGREES}
+    save(members, config, args.out)
+    print(f"{time.time() - t0:.0f} s in all")
 
 
 if __name__ == "__main__":

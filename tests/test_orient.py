@@ -49,12 +49,43 @@ def test_weights_are_small_safetensors_without_pickle_and_ship_with_the_package(
 
     assert WEIGHTS.stat().st_size < 2_000_000
     with safe_open(str(WEIGHTS), framework="pt") as f:  # safetensors: tensors and a JSON header, no code
-        assert json.loads(f.metadata()["config"])["format"] == "shapehandles-orient/1"
+        config = json.loads(f.metadata()["config"])
+        assert config["format"] == "shapehandles-orient/2" and config["members"] == len(config["seeds"]) > 1
     package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["shapehandles"]
     for name in ("orient/weights.safetensors", "orient/labels.json", "orient/MODEL_CARD.md"):
         assert name in package_data and (ROOT / "src/shapehandles" / name).is_file()
     model, config = load_estimator()
-    assert sum(p.numel() for p in model.parameters()) < 100_000 and config["points"] > 0
+    assert all(sum(p.numel() for p in m.parameters()) < 100_000 for m in model.members) and config["points"] > 0
+
+
+def _write_weights(path: Path, state: dict, config: dict) -> Path:
+    from safetensors.torch import save_file
+
+    save_file({k: v.contiguous() for k, v in state.items()}, str(path), metadata={"config": json.dumps(config)})
+    return path
+
+
+def test_ensemble_averages_its_members_probabilities_and_a_single_network_file_still_reads(tmp_path):
+    import torch
+
+    from shapehandles.orient.model import UpEnsemble, UpNet
+
+    torch.manual_seed(0)
+    x = torch.from_numpy(np.stack([profiles(normalise_points(generate(c, 7).vertices)) for c in ("chair", "animal")]))
+    ens = UpEnsemble(3, (16, 8))
+    with torch.no_grad():
+        mean = torch.stack([torch.softmax(m(x), -1) for m in ens.members]).mean(0)  # the members one by one
+        assert torch.allclose(torch.softmax(ens(x), -1), mean, atol=1e-6)
+        one = UpNet((16, 8))
+        old = _write_weights(tmp_path / "v1.safetensors", one.state_dict(),
+                             {"format": "shapehandles-orient/1", "widths": [16, 8], "points": 64})
+        model, config = load_estimator(old)
+        assert config["members"] == 1
+        assert torch.allclose(torch.softmax(model(x), -1), torch.softmax(one(x), -1), atol=1e-6)
+    bad = _write_weights(tmp_path / "bad.safetensors", one.state_dict(),  # one network's tensors, three promised
+                         {"format": "shapehandles-orient/2", "widths": [16, 8], "points": 64, "members": 3})
+    with pytest.raises(ShapeHandlesError, match="do not match"):
+        load_estimator(bad)
 
 
 def test_estimator_recovers_the_24_rotations_of_procedural_shapes():
@@ -74,6 +105,23 @@ def test_profiles_turn_with_the_shape():
     base = profiles(points)
     for g in axis_rotations():
         np.testing.assert_allclose(profiles(points @ g.T)[axis_index(up_vectors() @ g.T)], base, atol=1e-6)
+
+
+def test_tilt_orbit_is_closed_under_the_axis_rotations_and_the_estimate_turns_with_the_shape():
+    """The 24 tilted copies the estimator averages over map onto each other under an axis rotation,
+    so its probabilities permute exactly as the axes do, whatever rotation the shape arrived in."""
+    from shapehandles.orient.estimator import tilt_orbit
+
+    tilts = tilt_orbit(10.0)
+    assert len(tilts) == 24 and np.allclose(tilts @ tilts.transpose(0, 2, 1), np.eye(3))
+    s = generate("animal", 2)
+    points = sample_surface(s.vertices, s.faces, 4096, seed=2)
+    base = estimate_up(points, seed=3).probabilities
+    for g in axis_rotations():
+        conj = g @ tilts @ g.T
+        assert all(np.abs(tilts - c).max(axis=(1, 2)).min() < 1e-12 for c in conj)  # the same set
+        turned = estimate_up(points @ g.T, seed=3).probabilities
+        np.testing.assert_allclose(turned[axis_index(up_vectors() @ g.T)], base, atol=1e-6)
 
 
 def test_up_auto_needs_points():

@@ -65,7 +65,8 @@ def canonical_points(mesh: LabelledMesh, n: int = 4096, cache: Path | None = Non
     """``(n, 3)`` float32 surface samples of ``mesh`` in the canonical +Y-up frame (its label applied)."""
     from shapehandles.data.meshes import load_mesh, sample_surface
 
-    cached = cache / f"{mesh.key.replace('/', '__')}_{n}.npy" if cache else None
+    # the label is in the name: points cached under a corrected label are not reused
+    cached = cache / f"{mesh.key.replace('/', '__')}_{mesh.up.replace('-', 'neg')}_{n}.npy" if cache else None
     if cached is not None and cached.is_file():
         return np.load(cached)
     m = load_mesh(mesh.path, mesh.up)

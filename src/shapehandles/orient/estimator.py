@@ -1,11 +1,11 @@
 """The shipped up-axis estimator: which input axis points up, and the rotation that turns it to +Y.
 
-The network (:class:`shapehandles.orient.model.UpNet`, weights in ``weights.safetensors`` beside
-this file, config in its metadata, no pickle) scores the profiles (:mod:`shapehandles.orient.features`)
+The networks (:class:`shapehandles.orient.model.UpEnsemble`, weights in ``weights.safetensors``
+beside this file, config in its metadata, no pickle) score the profiles (:mod:`shapehandles.orient.features`)
 of the shape's surface points normalised like a mesh (bounding-box centre at the origin, farthest
-point at distance 1). Turning the input by one of the 24 axis rotations permutes the six scores
-exactly as it turns the axes: the choice does not depend on how the shape arrived, only on the
-points sampled.
+point at distance 1), averaged over 24 slightly tilted copies of the points (:func:`tilt_orbit`).
+Turning the input by one of the 24 axis rotations permutes the six scores exactly as it turns the
+axes: the choice does not depend on how the shape arrived, only on the points sampled.
 """
 
 from __future__ import annotations
@@ -23,8 +23,10 @@ from shapehandles.orient.rotations import up_vectors
 from shapehandles.up_axis import UP_AXES, UP_ROWS
 
 WEIGHTS = Path(__file__).with_name("weights.safetensors")
-FORMAT = "shapehandles-orient/1"
+FORMAT = "shapehandles-orient/2"  # an ensemble; /1 held one network and still reads
+SINGLE_FORMAT = "shapehandles-orient/1"
 MIN_POINTS = 32
+TILT_AXIS = (0.31, 0.52, 0.79)  # generic: its 24 images under the axis rotations are distinct
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ def load_estimator(path: str | Path = WEIGHTS):
     """The network of a weights file (safetensors, config in its metadata), in eval mode, and its config."""
     from safetensors import safe_open
 
-    from shapehandles.orient.model import UpNet
+    from shapehandles.orient.model import UpEnsemble
 
     p = Path(path)
     if not p.is_file():
@@ -77,30 +79,52 @@ def load_estimator(path: str | Path = WEIGHTS):
         config = json.loads(meta.get("config", "{}"))
     except Exception as e:  # noqa: BLE001 - a corrupt file can fail in safetensors or json
         raise ShapeHandlesError(f"cannot read orientation weights {p} ({type(e).__name__})") from None
-    if config.get("format") != FORMAT:
+    if config.get("format") == SINGLE_FORMAT:
+        state, config = {f"members.0.{k}": t for k, t in state.items()}, {**config, "members": 1}
+    elif config.get("format") != FORMAT:
         raise ShapeHandlesError(f"{p} is not a {FORMAT} weights file")
-    model = UpNet(tuple(config["widths"]))
-    model.load_state_dict(state)
+    model = UpEnsemble(int(config["members"]), tuple(config["widths"]))
+    try:
+        model.load_state_dict(state)
+    except RuntimeError:
+        raise ShapeHandlesError(f"{p}: its tensors do not match its config") from None
     return model.eval(), config
 
 
-def up_probabilities(model, points: np.ndarray) -> np.ndarray:
-    """``(6,)`` probabilities of each input axis being up."""
+def tilt_orbit(degrees: float) -> np.ndarray:
+    """``(24, 3, 3)``: a tilt by ``degrees`` about a generic axis, conjugated by each of the 24 axis
+    rotations. The set is closed under those rotations, so averaging over it keeps the estimate
+    exactly equivariant."""
+    from shapehandles.orient.rotations import axis_rotations
+
+    k = np.array(TILT_AXIS) / np.linalg.norm(TILT_AXIS)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = np.radians(degrees)
+    tilt = np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+    g = axis_rotations()
+    return g @ tilt @ g.transpose(0, 2, 1)
+
+
+def up_probabilities(model, points: np.ndarray, tilt_degrees: float = 0.0) -> np.ndarray:
+    """``(6,)`` probabilities of each input axis being up; with ``tilt_degrees``, the mean over the
+    24 tilted copies of :func:`tilt_orbit` (the training tilted its shapes by up to 15 degrees)."""
     import torch
 
-    x = torch.from_numpy(profiles(normalise_points(points)))[None]
+    p = normalise_points(points)
+    copies = [p] if not tilt_degrees else [normalise_points(p @ t.T) for t in tilt_orbit(tilt_degrees)]
+    x = torch.from_numpy(np.stack([profiles(c) for c in copies]))
     with torch.no_grad():
-        return torch.softmax(model(x)[0], dim=0).double().numpy()
+        return torch.softmax(model(x), dim=-1).mean(0).double().numpy()
 
 
-def estimate_up(points: np.ndarray, seed: int = 0) -> UpEstimate:
+def estimate_up(points: np.ndarray, seed: int = 0, weights: str | Path = WEIGHTS) -> UpEstimate:
     """The up axis of a shape given by surface points (any position, scale and axis rotation);
     more points than the network takes are subsampled, seeded by ``seed``."""
-    model, config = load_estimator()
+    model, config = load_estimator(weights)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     n = int(config["points"])
     if len(p) > n:
         p = p[np.random.default_rng(seed).choice(len(p), n, replace=False)]
-    probs = up_probabilities(model, p)
+    probs = up_probabilities(model, p, float(config.get("tilt_orbit_degrees", 0.0)))
     k = int(np.argmax(probs))
     return UpEstimate(UP_AXES[k], float(probs[k]), probs)
