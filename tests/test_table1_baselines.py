@@ -84,8 +84,10 @@ def test_every_method_on_every_mesh_and_a_rerun_replaces_its_section(setup, smal
     assert set(labels) <= set(table)
     for label in labels:
         iou, voxel, chamfer, fscore, handles, seconds = table[label]
-        assert 0 <= iou <= 1 and 0 <= voxel <= 1 and 0 <= fscore <= 1 and chamfer > 0 and seconds > 0
+        # seconds are printed to 0.01 s: a tiny parser's 5 ms reads as 0.00, the fit's seconds as more
+        assert 0 <= iou <= 1 and 0 <= voxel <= 1 and 0 <= fscore <= 1 and chamfer > 0 and seconds >= 0
         assert 1 <= handles <= (2 if label == "fit cuboid" else TINY["num_handles"])
+    assert table["fit cuboid"][5] > 0
     assert table["fit cuboid"][0] > 0.5  # two boxes fit boxes well
     assert "0.311 (the paper)" in text and "0.129 (Tulsiani 2017)" in text
     assert "supervised cuboid / unsupervised cuboid:" in text and "2.41x" in text
