@@ -64,7 +64,7 @@ def normalise_points(points: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=2)
 def load_estimator(path: str | Path = WEIGHTS):
-    """The network of a weights file (safetensors, config in its metadata), in eval mode, and its config."""
+    """The ensemble of a weights file (safetensors, config in its metadata), in eval mode, and its config."""
     from safetensors import safe_open
 
     from shapehandles.orient.model import UpEnsemble
@@ -83,10 +83,10 @@ def load_estimator(path: str | Path = WEIGHTS):
         state, config = {f"members.0.{k}": t for k, t in state.items()}, {**config, "members": 1}
     elif config.get("format") != FORMAT:
         raise ShapeHandlesError(f"{p} is not a {FORMAT} weights file")
-    model = UpEnsemble(int(config["members"]), tuple(config["widths"]))
     try:
+        model = UpEnsemble(int(config["members"]), tuple(config["widths"]))
         model.load_state_dict(state)
-    except RuntimeError:
+    except (KeyError, TypeError, ValueError, RuntimeError):
         raise ShapeHandlesError(f"{p}: its tensors do not match its config") from None
     return model.eval(), config
 
