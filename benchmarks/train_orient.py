@@ -34,7 +34,7 @@ from shapehandles.orient.dataset import canonical_points, labelled_meshes, split
 from shapehandles.orient.estimator import FORMAT, WEIGHTS, load_estimator, normalise_points
 from shapehandles.orient.features import profiles
 from shapehandles.orient.model import UpNet
-from shapehandles.orient.rotations import axis_index, axis_rotations
+from shapehandles.orient.rotations import axis_angle, axis_index, axis_rotations
 
 POOL_POINTS = 4096
 WIDTHS = (128, 64)
@@ -55,12 +55,9 @@ def pools(cache: Path, procedural: int) -> list[np.ndarray]:
 
 
 def tilt(rng: np.random.Generator, max_deg: float) -> np.ndarray:
-    """A rotation by up to ``max_deg`` degrees about a random axis (Rodrigues)."""
+    """A rotation by up to ``max_deg`` degrees about a random axis."""
     k = rng.normal(size=3)
-    k /= np.linalg.norm(k)
-    a = np.radians(rng.uniform(0, max_deg))
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+    return axis_angle(k, rng.uniform(0, max_deg))
 
 
 def batch(pools: list[np.ndarray], rng: np.random.Generator, size: int, points: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -57,6 +57,7 @@ def shaded_sheets(meshes: list[tuple[str, Path]], out: Path, folder: str, rows: 
     """Labelled meshes upright by their label, two shaded views each (side, front), ``per_row`` a row."""
     from PIL import Image, ImageDraw
 
+    from shapehandles.data.meshes import normalise
     from shapehandles.up_axis import UP_ROWS
     from shapehandles.viz.render import render_mesh, save_png
 
@@ -66,9 +67,7 @@ def shaded_sheets(meshes: list[tuple[str, Path]], out: Path, folder: str, rows: 
         if key not in labels:
             continue
         v, f = read_mesh(path)
-        v = v @ np.array(UP_ROWS[labels[key]], float).T
-        v = v - 0.5 * (v.min(0) + v.max(0))
-        v = v / np.linalg.norm(v, axis=1).max()
+        v = normalise(v @ np.array(UP_ROWS[labels[key]], float).T)[0]
         im = Image.fromarray(np.concatenate([render_mesh(v, f, (170, 170), view)[..., :3] for view in ("90,8", "0,8")], 1))
         ImageDraw.Draw(im).text((3, 3), f"{path.stem} {labels[key]}", fill=(200, 0, 0))
         tiles.append(np.asarray(im))

@@ -95,12 +95,9 @@ def tilt_orbit(degrees: float) -> np.ndarray:
     """``(24, 3, 3)``: a tilt by ``degrees`` about a generic axis, conjugated by each of the 24 axis
     rotations. The set is closed under those rotations, so averaging over it keeps the estimate
     exactly equivariant."""
-    from shapehandles.orient.rotations import axis_rotations
+    from shapehandles.orient.rotations import axis_angle, axis_rotations
 
-    k = np.array(TILT_AXIS) / np.linalg.norm(TILT_AXIS)
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    a = np.radians(degrees)
-    tilt = np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+    tilt = axis_angle(TILT_AXIS, degrees)
     g = axis_rotations()
     return g @ tilt @ g.transpose(0, 2, 1)
 

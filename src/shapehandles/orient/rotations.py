@@ -25,6 +25,15 @@ def axis_rotations() -> np.ndarray:
     return np.stack(out)
 
 
+def axis_angle(axis, degrees: float) -> np.ndarray:
+    """The rotation by ``degrees`` about ``axis`` (any length), ``(3, 3)`` (Rodrigues)."""
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = np.radians(degrees)
+    return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+
+
 def up_vectors() -> np.ndarray:
     """``(6, 3)``: row ``k`` is the input-coordinates unit vector of ``UP_AXES[k]`` (``Q^T e_y``)."""
     return np.array([np.array(UP_ROWS[name], float)[1] for name in UP_AXES])
