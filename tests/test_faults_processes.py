@@ -144,3 +144,18 @@ def test_workers_load_libigl_before_they_can_be_stopped():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "True"
+
+
+def test_a_second_sigterm_does_not_cut_a_workers_clean_up(tmp_path):
+    """The pool's own clean-up sends a stopping worker a second SIGTERM (seen in CI: a temporary
+    left behind): the worker must finish unwinding, so its atomic writes remove their temporaries."""
+    marker = tmp_path / "cleaned"
+    code = ("import os, signal, sys, time\nfrom shapehandles.data import workers\n"
+            "signal.signal(signal.SIGTERM, workers._on_sigterm)\n"
+            "def shape():\n    try:\n        os.kill(os.getpid(), signal.SIGTERM)\n        time.sleep(30)\n"
+            "    finally:\n        os.kill(os.getpid(), signal.SIGTERM)\n        time.sleep(0.05)\n"
+            f"        open({str(marker)!r}, 'w').write('yes')\n"
+            "workers.run_guarded(shape)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, proc.stderr
+    assert marker.read_text() == "yes", "the second SIGTERM cut the clean-up short"

@@ -55,8 +55,12 @@ def _create_temp_file(dest: Path) -> Path:
         try:
             with contextlib.suppress(FileNotFoundError):
                 os.fchmod(fd, os.stat(dest).st_mode & 0o7777)  # replacing a file keeps its mode
-        finally:
+        except BaseException:  # a stop (Ctrl-C, SIGTERM) or an error here must not leave the file behind
             os.close(fd)
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
+        os.close(fd)
         return tmp
     raise ShapeHandlesError(f"cannot write {dest}: no free temporary name beside it")
 

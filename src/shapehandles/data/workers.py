@@ -26,6 +26,7 @@ T = TypeVar("T")
 
 _parent: int | None = None  # set in a worker: the pid of the command that started it
 _busy = False  # a worker is inside a shape (SIGTERM must unwind it, not cut it)
+_stopping = False  # a worker is unwinding after a SIGTERM
 
 
 class Orphaned(BaseException):
@@ -71,7 +72,11 @@ def time_limit(seconds: float | None) -> Iterator[None]:
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
+    global _stopping
+    if _stopping:  # a second request (the pool's own clean-up sends one too) must not cut the unwinding
+        return
     if _busy:
+        _stopping = True
         raise Orphaned
     os._exit(128 + signum)
 
@@ -120,8 +125,13 @@ def start_pool(workers: int) -> ProcessPoolExecutor:
 
 
 def stop_pool(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
-    """Drop the queued work and end the workers now: SIGTERM, then SIGKILL after ``grace`` seconds."""
-    pool.shutdown(wait=False, cancel_futures=True)
+    """Drop the queued work and end the workers now: SIGTERM, then SIGKILL after ``grace`` seconds.
+
+    The pool is shut down (waiting) only once its workers are dead, so its manager thread has
+    ended and closed its wake-up pipe before the interpreter exits: CPython 3.11's exit hook
+    otherwise races that thread and can print an ``OSError: Bad file descriptor`` traceback
+    after the command's one clear line.
+    """
     procs = mp.active_children()
     for p in procs:
         p.terminate()
@@ -130,3 +140,4 @@ def stop_pool(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
         if p.is_alive():
             p.kill()
             p.join()
+    pool.shutdown(wait=True, cancel_futures=True)
