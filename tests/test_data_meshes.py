@@ -222,6 +222,43 @@ def test_the_numpy_obj_reader_matches_the_line_reader(seed, style):
     np.testing.assert_array_equal(np.array(ref_f), f)
 
 
+def _off_text(v: np.ndarray, f: np.ndarray, style: int) -> str:
+    """One OFF of ``v`` and triangles ``f`` in a writer's style: plain, tabs and CRLF line ends,
+    face colours, indices written as floats, or a quad among the triangles."""
+    vl = [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in v]
+    fl = [("3.0 " if style == 3 else "3 ") + " ".join(str(i) for i in t) + (" 255 0 0" if style == 2 else "") for t in f]
+    if style == 4:
+        fl[-1] = f"4 {f[-1][0]} {f[-1][1]} {f[-1][2]} {f[-1][0]}"
+    end = "\r\n" if style == 1 else "\n"
+    body = [line.replace(" ", " \t") if style == 1 else line for line in vl + fl]
+    return "OFF" + end + f"{len(v)} {len(f)} 0" + end + end.join(body) + end
+
+
+@given(seed=st.integers(0, 10_000), style=st.integers(0, 4))
+@settings(max_examples=40, deadline=None)
+def test_the_numpy_off_reader_matches_the_polygon_reader(seed, style):
+    """``_read_off_triangles`` (the fast path) gives exactly what ``read_off_polygons`` (the reference)
+    gives, or declines (None) and leaves the file to it."""
+    from shapehandles.data.meshes import _read_off_triangles
+    from shapehandles.data.polygons import read_off_polygons
+
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(int(rng.integers(3, 30)), 3)) * 10.0 ** rng.integers(-6, 6)
+    f = rng.integers(0, len(v), size=(int(rng.integers(1, 40)), 3))
+    data = _off_text(v, f, style).encode()
+    ref = read_off_polygons(data)
+    fast = _read_off_triangles(data)
+    assert (fast is None) == (style in (2, 4))
+    if fast is not None:
+        np.testing.assert_array_equal(fast[1], f)
+        if style == 3:  # the line reader wants integer indices; the fast path reads them anyway
+            assert ref is None
+            np.testing.assert_array_equal(fast[0], np.array([[float(f"{x:.9g}") for x in row] for row in v]))
+        else:
+            np.testing.assert_array_equal(fast[0], ref[0])
+            np.testing.assert_array_equal(fast[1], np.array(ref[1]))
+
+
 def test_reading_an_obj_or_off_imports_no_trimesh(tmp_path):
     """Parsing a user's OBJ or OFF pays for neither trimesh nor SciPy (about 1.2 s of start-up)."""
     import subprocess

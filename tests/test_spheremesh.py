@@ -270,6 +270,20 @@ def test_real_psb_meshes_give_valid_sphere_meshes_meeting_the_bound():
         assert res.met_bound and res.hausdorff < 0.2, (path, res.hausdorff)
 
 
+def test_one_and_two_threads_give_the_same_sphere_mesh(monkeypatch):
+    """The ray casts and signed distances split over threads, and the mesh samples are drawn beside
+    the decimation: none of it may change a number (a real PSB mesh, so every path is taken)."""
+    from shapehandles.data.meshes import load_mesh
+
+    m = load_mesh(psb_meshes(1)[0])
+    out = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("SHAPEHANDLES_THREADS", threads)
+        out.append(compute_sphere_mesh(m.vertices, m.faces))
+    assert np.array_equal(out[0].spheres, out[1].spheres) and np.array_equal(out[0].triangles, out[1].triangles)
+    assert out[0].curve == out[1].curve and out[0].mean_distance == out[1].mean_distance
+
+
 @pytest.mark.parametrize(
     "vertices, faces, needle",
     [

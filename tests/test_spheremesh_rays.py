@@ -82,3 +82,27 @@ def test_stacked_and_lopsided_triangles_build_a_bounded_tree(rng):
         hit, t = RayCaster(v, f).first_hits(o, d)
         ref_hit, ref_t = brute_force(v, f, o, d)
         assert (hit >= 0).all() and np.allclose(t, ref_t, rtol=1e-12)
+
+
+def test_a_distance_limit_keeps_only_the_hits_before_it(rng):
+    """``tmax``: the first hit if it is nearer than the limit, else a miss, exactly as without one."""
+    v, f = scene()
+    o, d = random_rays(rng, 2000)
+    caster = RayCaster(v, f)
+    hit, t = caster.first_hits(o, d)
+    tmax = np.where(hit >= 0, t * rng.uniform(0.5, 1.5, len(o)), rng.uniform(0.0, 2.0, len(o)))
+    hit_l, t_l = caster.first_hits(o, d, tmax=tmax)
+    near = t < tmax
+    assert near.sum() > 30 and (~near & (hit >= 0)).sum() > 30
+    assert np.array_equal(hit_l[near], hit[near]) and np.array_equal(t_l[near], t[near])
+    assert (hit_l[~near] == -1).all() and np.isinf(t_l[~near]).all()
+
+
+def test_hits_do_not_depend_on_the_thread_count(rng, monkeypatch):
+    v, f = scene()
+    o, d = random_rays(rng, 6000)
+    out = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("SHAPEHANDLES_THREADS", threads)
+        out.append(RayCaster(v, f).first_hits(o, d))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])

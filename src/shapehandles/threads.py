@@ -11,8 +11,14 @@ spin against each other and made single ops up to 100x slower here (batch norm o
 from __future__ import annotations
 
 import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
 
 from shapehandles.errors import ShapeHandlesError
+
+T = TypeVar("T")
 
 ENV = "SHAPEHANDLES_THREADS"
 
@@ -37,3 +43,58 @@ def threads_for(processes: int = 1) -> int:
             raise ShapeHandlesError(f"{ENV} must be a whole number >= 1, got {value!r}")
         return n
     return max(1, available_cores() // max(1, processes))
+
+
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+_POOL_NAME = "shapehandles-rows"
+
+
+def _forget_pool() -> None:
+    global _pool, _pool_size
+    _pool, _pool_size = None, 0  # a forked child has none of its parent's threads: it starts its own pool
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
+def _shared_pool(k: int) -> ThreadPoolExecutor:
+    """The process's pool of at least ``k`` threads (grown on demand)."""
+    global _pool, _pool_size
+    if _pool is None or _pool_size < k:
+        if _pool is not None:
+            _pool.shutdown(wait=False)
+        _pool, _pool_size = ThreadPoolExecutor(k, thread_name_prefix=_POOL_NAME), k
+    return _pool
+
+
+def _in_pool() -> bool:
+    # work started from a pool thread runs inline: pool threads waiting on each other could deadlock
+    return threading.current_thread().name.startswith(_POOL_NAME)
+
+
+def map_rows(fn: Callable[[slice], T], n: int, min_rows: int = 2048) -> list[T]:
+    """``fn`` on contiguous slices of ``range(n)``, one per thread of :func:`threads_for` (no more
+    than one per ``min_rows`` rows), in order. For numba kernels compiled ``nogil=True``: they run
+    side by side, and since each row is computed on its own the result does not depend on the
+    thread count."""
+    k = 1 if _in_pool() else max(1, min(threads_for(), n // max(1, min_rows)))
+    edges = [round(i * n / k) for i in range(k + 1)]
+    slices = [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    if k == 1:
+        return [fn(slices[0])]
+    pool = _shared_pool(k)  # k - 1 for these, one more for work started with beside()
+    rest = [pool.submit(fn, sl) for sl in slices[1:]]
+    first = fn(slices[0])  # the calling thread takes a share too
+    return [first, *(f.result() for f in rest)]
+
+
+def beside(fn: Callable[[], T]) -> Callable[[], T]:
+    """Start ``fn()`` on a pool thread when this process has more than one thread; returns the
+    call that waits for its result (and re-raises its error). With one thread ``fn`` runs only
+    when that call is made, as if it had been written there. Independent work (sampling a mesh,
+    building a k-d tree) then overlaps a numba kernel compiled ``nogil=True``."""
+    if _in_pool() or threads_for() < 2:
+        return fn
+    return _shared_pool(threads_for()).submit(fn).result

@@ -183,15 +183,33 @@ def _read_off_triangles(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     try:
         nv, nf = int(tok[1]), int(tok[2])
-        nums = np.fromstring(tok[4].decode("ascii"), sep=" ")  # stops at the first non-number
+        if nv < 1 or nf < 1:
+            return None
+        # the vertex numbers one by one, the faces as one string: parsing integers is ~8x faster
+        # than parsing floats, and faces hold most of the numbers
+        body = tok[4].split(maxsplit=3 * nv)
+        if len(body) != 3 * nv + 1:
+            return None
+        xyz = np.array(list(map(float, body[: 3 * nv])))
+        faces_text = body[-1].decode("ascii")
     except (ValueError, UnicodeDecodeError):
         return None
-    if nv < 0 or nf < 0 or len(nums) != 3 * nv + 4 * nf:
+    try:
+        idx = np.fromstring(faces_text, dtype=np.int64, sep=" ")  # ValueError at a non-integer
+    except ValueError:  # indices written as floats ("3.0 0.0 1.0 2.0") still read
+        try:
+            nums = np.fromstring(faces_text, sep=" ")
+        except ValueError:
+            return None
+        if not np.all(nums == np.round(nums)):
+            return None
+        idx = nums.astype(np.int64)
+    if len(idx) != 4 * nf:
         return None
-    faces = nums[3 * nv:].reshape(nf, 4)
-    if not (np.all(faces[:, 0] == 3) and np.all(faces == np.round(faces))):
+    faces = idx.reshape(nf, 4)
+    if not np.all(faces[:, 0] == 3):
         return None
-    return nums[: 3 * nv].reshape(nv, 3), faces[:, 1:].astype(np.int64)
+    return xyz.reshape(nv, 3), faces[:, 1:].copy()
 
 
 _OBJ_INDENTED = re.compile(rb"(?:^|\n)[ \t]+[vf][ \t]")

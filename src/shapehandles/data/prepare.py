@@ -46,6 +46,7 @@ from shapehandles.data.superquadrics import SuperquadricFitConfig, fit_part_supe
 from shapehandles.data.workers import TimedOut, check_parent, preload_native, run_guarded, start_pool, stop_pool, time_limit
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import HandleSet, save_handles
+from shapehandles.threads import beside
 from shapehandles.up_axis import UP_CHOICES
 
 HANDLE_KINDS = ("cuboid", "superquadric", "sphere_mesh")
@@ -134,6 +135,7 @@ def make_record(item: Item, settings: RecordSettings) -> tuple[HandleSet, np.nda
     shape = load_shape(item)
     shape = dataclasses.replace(shape, mesh=turn_up(shape.mesh, settings.up))
     seed = item_seed(settings, item.id)
+    points_when_ready = beside(lambda: shape_points(shape, settings.points, seed))  # overlaps the handles' work
     extra: dict[str, Any] = {}
     cuboid_cfg = CuboidFitConfig(max_cuboids=settings.max_cuboids)
     if settings.handles == "cuboid" and shape.cuboids is not None:
@@ -154,7 +156,7 @@ def make_record(item: Item, settings: RecordSettings) -> tuple[HandleSet, np.nda
         hs, extra = _sphere_mesh_handles(shape, settings, seed)
     if len(hs.existing()) == 0:
         raise ShapeHandlesError(f"{item.path or item.id}: no handles were produced")
-    points = shape_points(shape, settings.points, seed)
+    points = points_when_ready()
     split, rule = shape_split(item, settings.seed)
     meta = {
         **hs.meta, **shape.meta, **extra,

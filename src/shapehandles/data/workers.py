@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from shapehandles.lifeline import die_with_parent
+from shapehandles.threads import ENV as THREADS_ENV
 from shapehandles.threads import threads_for
 
 T = TypeVar("T")
@@ -97,6 +98,7 @@ def _init_worker(parent: int, threads: int) -> None:
 
     preload_native()  # before the SIGTERM handler below: a stop now just ends the worker
     torch.set_num_threads(threads)  # the workers share the cores (shapehandles.threads)
+    os.environ[THREADS_ENV] = str(threads)  # and so do the numba kernels run on threads (threads.map_rows)
     _parent = parent
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)

@@ -77,23 +77,26 @@ def vertex_thickness(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarra
     """
     from shapehandles.data.spheremesh.rays import RayCaster
 
-    fidx = np.flatnonzero(areas > 0)
     best = np.full(len(faces), np.inf)
-    if len(fidx):
+    if (areas > 0).any():
+        tree = RayCaster(vertices, faces)
+        leaves = tree.leaf_order  # rays cast in the tree's order follow each other's paths (cache)
+        fidx = leaves[areas[leaves] > 0]
         scale = float(np.linalg.norm(vertices.max(0) - vertices.min(0)))
         n = normals[fidx]
         origin = np.ascontiguousarray(vertices[faces[fidx]].mean(axis=1) - 1e-7 * scale * n)
         e1, e2 = _tangent_basis(n)
-        tree = RayCaster(vertices, faces)
         th = np.radians(CONE_DEG)
         dirs = [(-n, 1.0)] + [(-np.cos(th) * n + np.sin(th) * e, np.cos(th)) for e in (e1, e2)]
+        face_best = np.full(len(fidx), np.inf)
         for d, cos in dirs:
-            hit, t = tree.first_hits(origin, d)
+            # only a hit nearer than the face's best bound so far can lower it
+            hit, t = tree.first_hits(origin, d, tmax=face_best * (2.0 * cos))
             ok = (hit >= 0) & np.isfinite(t) & (t > 0)
             # a ray leaving the solid exits through a face turned its way
             ok &= np.einsum("ij,ij->i", normals[np.maximum(hit, 0)], d) > 0
-            bound = np.where(ok, t / (2.0 * cos), np.inf)
-            best[fidx] = np.minimum(best[fidx], bound)
+            face_best = np.minimum(face_best, np.where(ok, t / (2.0 * cos), np.inf))
+        best[fidx] = face_best
     return _vertex_median(faces, best, len(vertices))
 
 

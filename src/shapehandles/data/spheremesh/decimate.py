@@ -42,7 +42,7 @@ class History:
         return np.concatenate([init, self.spheres])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _bound(mode: int, u: int, v: int, tau: np.ndarray, wlo: np.ndarray, whi: np.ndarray) -> float:
     """``R_max`` of the merge of ``u`` and ``v``; ``thickness`` falls back to ``width`` where no ray hit."""
     r = NO_BOUND
@@ -55,7 +55,7 @@ def _bound(mode: int, u: int, v: int, tau: np.ndarray, wlo: np.ndarray, whi: np.
     return max(min(r, NO_BOUND), 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heap_push(heap: np.ndarray, key: np.ndarray, size: int, item: int, k: float) -> int:
     """Binary min-heap of ``item`` ids with their costs ``key`` kept beside them (no indirection)."""
     i = size
@@ -71,7 +71,7 @@ def _heap_push(heap: np.ndarray, key: np.ndarray, size: int, item: int, k: float
     return size + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heap_pop(heap: np.ndarray, key: np.ndarray, size: int) -> tuple[int, int]:
     top = heap[0]
     size -= 1
@@ -95,7 +95,7 @@ def _heap_pop(heap: np.ndarray, key: np.ndarray, size: int) -> tuple[int, int]:
     return top, size
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _grow(a: np.ndarray, need: int) -> np.ndarray:
     if need <= a.shape[0]:
         return a
@@ -105,26 +105,33 @@ def _grow(a: np.ndarray, need: int) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
-def _evaluate_pair(u, v, A, b, c, sph, Q, q, out, work, bound, reg):
-    """Cost and sphere of collapsing ``u`` and ``v``: the SQEM optimum plus the balance term."""
+@njit(cache=True, inline="always")
+def _evaluate_pair(u, v, A, b, c, sph, Q, q, out, pa, pb, L, cand, rhs, bound, reg):
+    """Cost and sphere of collapsing ``u`` and ``v``: the SQEM optimum plus the balance term.
+
+    ``Q, q, pa, pb, L, cand, rhs`` are the caller's scratch arrays: the ends' spheres are copied
+    rather than passed as views of ``sph`` (see :func:`~.sqem.minimise_into`)."""
     for i in range(4):
         q[i] = b[u, i] + b[v, i]
+        pa[i] = sph[u, i]
+        pb[i] = sph[v, i]
         for j in range(4):
             Q[i, j] = A[u, i, j] + A[v, i, j]
-    cost, stage = minimise_into(Q, q, c[u] + c[v], sph[u], sph[v], bound, out, work)
+    cost, stage = minimise_into(Q, q, c[u] + c[v], pa, pb, bound, out, L, cand, rhs)
     d2 = 0.0
     for i in range(3):
-        d2 += (sph[u, i] - sph[v, i]) ** 2
+        d2 += (pa[i] - pb[i]) ** 2
     return cost + reg * Q[3, 3] * d2, stage
 
 
-@njit(cache=True)
-def _small_argsort(keys: np.ndarray, m: int) -> np.ndarray:
-    """Argsort of ``keys[:m]``: insertion sort for the short lists of one collapse, else quicksort."""
+@njit(cache=True, inline="always")
+def _small_argsort(keys: np.ndarray, m: int, order: np.ndarray) -> np.ndarray:
+    """Argsort of ``keys[:m]`` into ``order[:m]`` (a reused buffer): insertion sort for the short
+    lists of one collapse, else quicksort."""
     if m > 32:
         return np.argsort(keys[:m])
-    order = np.arange(m)
+    for j in range(m):
+        order[j] = j
     for j in range(1, m):
         x = order[j]
         kx = keys[x]
@@ -136,7 +143,7 @@ def _small_argsort(keys: np.ndarray, m: int) -> np.ndarray:
     return order
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def collapse_loop(
     pos: np.ndarray,
     faces_in: np.ndarray,
@@ -213,7 +220,11 @@ def collapse_loop(
     Q = np.empty((4, 4))
     q = np.empty(4)
     out = np.empty(4)
-    work = np.zeros((8, 4))
+    pa = np.empty(4)
+    pb = np.empty(4)
+    L = np.zeros((4, 4))
+    cand = np.empty(4)
+    rhs = np.empty(4)
     pu = edges[:, 0].copy()
     pv = edges[:, 1].copy()
     npend = edges.shape[0]
@@ -225,6 +236,8 @@ def collapse_loop(
     nalive = nv
     k = 0
     tmp = np.empty(64, np.int64)
+    keys = np.empty(64, np.int64)
+    order_buf = np.empty(64, np.int64)
     while True:
         need = ncand + npend
         if need > cu.shape[0]:
@@ -236,10 +249,11 @@ def collapse_loop(
             hkey = _grow(hkey, need)
         for e in range(npend):
             u, v = pu[e], pv[e]
-            cost, st = _evaluate_pair(u, v, A, b, c, sph, Q, q, out, work, _bound(mode, u, v, tau, wlo, whi), reg)
+            cost, st = _evaluate_pair(u, v, A, b, c, sph, Q, q, out, pa, pb, L, cand, rhs, _bound(mode, u, v, tau, wlo, whi), reg)
             stages[st] += 1
             cu[ncand], cv[ncand], ccost[ncand] = u, v, cost
-            cs[ncand] = out
+            for i in range(4):
+                cs[ncand, i] = out[i]
             hsize = _heap_push(heap, hkey, hsize, ncand, cost)
             ncand += 1
         npend = 0
@@ -264,7 +278,8 @@ def collapse_loop(
             wlo[w, d] = min(wlo[u, d], wlo[v, d])
             whi[w, d] = max(whi[u, d], whi[v, d])
         children[k, 0], children[k, 1] = u, v
-        spheres[k] = cs[item]
+        for i in range(4):
+            spheres[k, i] = cs[item, i]
         costs[k] = ccost[item]
         k += 1
         nalive -= 1
@@ -272,7 +287,8 @@ def collapse_loop(
         # rewire the faces of u and v to w; gather the survivors with their keys
         total = lst_len[u] + lst_len[v]
         tmp = _grow(tmp, total)
-        keys = np.empty(total, np.int64)
+        keys = _grow(keys, total)
+        order_buf = _grow(order_buf, total)
         m = 0
         for side in range(2):
             x = u if side == 0 else v
@@ -296,7 +312,7 @@ def collapse_loop(
                 tmp[m] = f
                 keys[m] = key
                 m += 1
-        order = _small_argsort(keys, m)
+        order = _small_argsort(keys, m, order_buf)
         pool = _grow(pool, pool_used + m)
         lst_start[w] = pool_used
         n_kept = 0

@@ -24,6 +24,7 @@ from shapehandles.data.spheremesh.large import FACE_BUDGET, cluster_vertices, sa
 from shapehandles.data.spheremesh.progress import Progress
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import Frame, HandleSet
+from shapehandles.threads import beside
 
 RadiusBound = Literal["thickness", "width", "both", "none"]
 BALANCE = 1e-3  # weight of the area x edge-length^2 term added to every collapse cost
@@ -149,18 +150,19 @@ def decimate_mesh(
     if radius_bound not in bounds.MODES:
         raise ShapeHandlesError(f"sphere-mesh: unknown radius bound {radius_bound!r}; use one of {', '.join(bounds.MODES)}")
     mode = bounds.MODES[radius_bound]
-    A, b, c = vertex_quadrics(vertices, faces)
+    edges_when_ready = beside(lambda: _mesh_edges(faces))  # overlaps the quadrics and the rays
+    normals, areas = face_planes(vertices, faces)
+    A, b, c = vertex_quadrics(vertices, faces, (normals, areas))
     nv = len(vertices)
     tau = np.full(nv, np.inf)
     if mode in (2, 3):
-        normals, areas = face_planes(vertices, faces)
         tau = bounds.vertex_thickness(vertices, faces, normals, areas)
     if mode in (1, 3) or (mode == 2 and np.isinf(tau).any()):  # thickness falls back to width where rays miss
         proj = vertices @ bounds.width_directions().T
         wlo, whi = bounds.fan_extents(np.ascontiguousarray(proj), faces)
     else:
         wlo = whi = np.zeros((nv, 0))
-    edges = _mesh_edges(faces)
+    edges = edges_when_ready()
     links = _component_links(vertices, edges)
     all_faces = np.concatenate([faces, np.stack([links[:, 0], links[:, 1], links[:, 1]], axis=1)]).astype(np.int64)
     virtual = np.concatenate([np.zeros(len(faces), bool), np.ones(len(links), bool)])
@@ -209,23 +211,29 @@ def compute_sphere_mesh(
     v, f = check_arrays(vertices, faces)
     rng = np.random.default_rng(seed)
     repair = closed_or_repaired(v, f, repair_resolution)
+    src_v, src_f = v, f
     if repair is not None:  # a soup: decimate its closed stand-in, measure against its visible surface
         report.stage("repair", f"{len(f):,} faces not closed: rebuilt on a {repair_resolution}-cell grid")
-        mesh_pts = visible_points(v, f, samples, seed).astype(np.float64)
         v, f = repair.vertices, repair.faces
-    if len(f) > face_budget:
+    clustered = len(f) > face_budget
+    if clustered:
         report.stage("simplify", f"{len(f):,} faces to at most {face_budget:,}")
         dv, df = _prepare(*cluster_vertices(v, f, face_budget))
-        if repair is None:
-            mesh_pts = sample_faces(v, f, samples, rng)  # the bound holds against the input surface
     else:
         dv, df = _prepare(v, f)
-        if repair is None:
-            mesh_pts = sample_triangles(dv, df, samples, rng)
+
+    def mesh_samples() -> np.ndarray:
+        if repair is not None:
+            return visible_points(src_v, src_f, samples, seed).astype(np.float64)
+        if clustered:
+            return sample_faces(v, f, samples, rng)  # the bound holds against the input surface
+        return sample_triangles(dv, df, samples, rng)
+
+    metric_when_ready = beside(lambda: SurfaceDistance(mesh_samples()))  # overlaps the decimation
     report.stage("decimate", f"{len(df):,} faces to {min_spheres} spheres")
     hist = decimate_mesh(dv, df, min_spheres, radius_bound)
     replay = Replay(hist, min_spheres, max_spheres)
-    metric = SurfaceDistance(mesh_pts)
+    metric = metric_when_ready()
     curve: dict[int, float] = {}
     chosen = None
     for count in replay.counts():

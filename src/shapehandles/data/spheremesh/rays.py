@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from shapehandles.threads import map_rows
+
 LEAF = 4
 MIDPOINT_DEPTH = 48  # deeper nodes split in half by count, so the depth stays below 48 + log2(F)
 STACK = 256  # build and traversal stacks: at most depth + 1 entries
@@ -110,8 +112,8 @@ def _box(blo, bhi, node, ox, oy, oz, ix, iy, iz, best) -> float:
     return t0 if t0 <= t1 else np.inf
 
 
-@njit(cache=True)
-def _cast(tv0, te1, te2, blo, bhi, left, start, count, order, origins, dirs):
+@njit(cache=True, nogil=True)
+def _cast(tv0, te1, te2, blo, bhi, left, start, count, order, origins, dirs, tmax):
     n = origins.shape[0]
     hit = np.full(n, -1, np.int64)
     dist = np.full(n, np.inf)
@@ -124,7 +126,7 @@ def _cast(tv0, te1, te2, blo, bhi, left, start, count, order, origins, dirs):
         ix = 1.0 / dx if dx != 0.0 else 1e300
         iy = 1.0 / dy if dy != 0.0 else 1e300
         iz = 1.0 / dz if dz != 0.0 else 1e300
-        best = np.inf
+        best = tmax[r]
         besti = -1
         top = 0
         t = _box(blo, bhi, 0, ox, oy, oz, ix, iy, iz, best)
@@ -172,8 +174,9 @@ def _cast(tv0, te1, te2, blo, bhi, left, start, count, order, origins, dirs):
                 stack[top] = a
                 entry[top] = ta
                 top += 1
-        hit[r] = besti
-        dist[r] = best
+        if besti >= 0:
+            hit[r] = besti
+            dist[r] = best
     return hit, dist
 
 
@@ -188,8 +191,18 @@ class RayCaster:
         self.e1 = np.ascontiguousarray(t[:, 1] - t[:, 0])
         self.e2 = np.ascontiguousarray(t[:, 2] - t[:, 0])
 
-    def first_hits(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(face (R,), t (R,))`` of each ray's first hit at ``t > 0``; ``-1`` and ``inf`` for a miss."""
+    def first_hits(
+        self, origins: np.ndarray, dirs: np.ndarray, tmax: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(face (R,), t (R,))`` of each ray's first hit at ``0 < t < tmax`` (default ``inf``);
+        ``-1`` and ``inf`` for a miss. A finite ``tmax`` prunes every box beyond it."""
         o = np.ascontiguousarray(origins, dtype=np.float64)
         d = np.ascontiguousarray(dirs, dtype=np.float64)
-        return _cast(self.v0, self.e1, self.e2, *self.tree, o, d)
+        lim = np.full(len(o), np.inf) if tmax is None else np.ascontiguousarray(np.broadcast_to(tmax, (len(o),)), dtype=np.float64)
+        parts = map_rows(lambda s: _cast(self.v0, self.e1, self.e2, *self.tree, o[s], d[s], lim[s]), len(o))
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    @property
+    def leaf_order(self) -> np.ndarray:
+        """The faces in the order the tree's leaves store them: nearby faces are next to each other."""
+        return self.tree[-1]

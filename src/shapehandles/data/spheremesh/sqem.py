@@ -42,12 +42,15 @@ def plane_quadric(n: np.ndarray, p: np.ndarray, weight: float = 1.0) -> tuple[np
     return weight * np.outer(n4, n4), weight * d * n4, weight * d * d
 
 
-def vertex_quadrics(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def vertex_quadrics(
+    vertices: np.ndarray, faces: np.ndarray, planes: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-vertex quadrics ``Q_v = sum over faces f containing v of (area_f / 3) Q(plane of f)``.
 
-    Returns ``A (V, 4, 4)``, ``b (V, 4)``, ``c (V,)``.
+    ``planes`` is :func:`face_planes`'s result when the caller has it already. Returns
+    ``A (V, 4, 4)``, ``b (V, 4)``, ``c (V,)``.
     """
-    n, area = face_planes(vertices, faces)
+    n, area = face_planes(vertices, faces) if planes is None else planes
     d = np.einsum("ij,ij->i", n, vertices[faces[:, 0]])
     A, b, c = _scatter_quadrics(np.ascontiguousarray(faces, dtype=np.int64), area / 3.0, n, d, len(vertices))
     return A.reshape(-1, 4, 4), b, c
@@ -88,7 +91,7 @@ def _scatter_quadrics(faces: np.ndarray, w: np.ndarray, n: np.ndarray, d: np.nda
     return A, b, c
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def evaluate(A: np.ndarray, b: np.ndarray, c: float, s: np.ndarray) -> float:
     """``E(s) = s^T A s - 2 b^T s + c``, clamped at 0 (it is a sum of squares; rounding can dip below)."""
     e = c
@@ -100,7 +103,7 @@ def evaluate(A: np.ndarray, b: np.ndarray, c: float, s: np.ndarray) -> float:
     return e if e > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cholesky_solve(M: np.ndarray, rhs: np.ndarray, k: int, out: np.ndarray, L: np.ndarray) -> bool:
     """Solve the leading ``k x k`` block of ``M x = rhs`` into ``out[:k]`` (``L`` is 4x4 scratch).
 
@@ -139,7 +142,7 @@ def _cholesky_solve(M: np.ndarray, rhs: np.ndarray, k: int, out: np.ndarray, L: 
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _seg_dist(x: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> float:
     """Distance from the centre ``x[:3]`` to the segment ``[pa, pb]``."""
     ll = 0.0
@@ -156,7 +159,7 @@ def _seg_dist(x: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> float:
     return np.sqrt(q)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clamp1d(curv: float, grad: float, lo: float, hi: float) -> float:
     """Minimiser of ``curv t^2 + 2 grad t`` over ``[lo, hi]`` (``hi`` may be ``NO_BOUND``)."""
     if curv > 0.0:
@@ -170,7 +173,7 @@ def _clamp1d(curv: float, grad: float, lo: float, hi: float) -> float:
     return min(max(t, lo), hi)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _keep_better(A: np.ndarray, b: np.ndarray, c: float, cand: np.ndarray, out: np.ndarray, best: float) -> float:
     """The lower of ``best`` and ``cand``'s cost; ``cand`` is copied into ``out`` when it wins."""
     e = evaluate(A, b, c, cand)
@@ -182,18 +185,18 @@ def _keep_better(A: np.ndarray, b: np.ndarray, c: float, cand: np.ndarray, out: 
 
 @njit(cache=True)
 def minimise_into(
-    A: np.ndarray, b: np.ndarray, c: float, pa: np.ndarray, pb: np.ndarray, rmax: float, out: np.ndarray, work: np.ndarray
+    A: np.ndarray, b: np.ndarray, c: float, pa: np.ndarray, pb: np.ndarray, rmax: float, out: np.ndarray,
+    L: np.ndarray, cand: np.ndarray, rhs: np.ndarray,
 ) -> tuple[float, int]:
     """Write the sphere minimising the quadric with ``0 <= r <= rmax`` into ``out (4,)``.
 
     Returns ``(cost, stage)``; stages: 0 full system, 1 a radius face of the box, 2 the segment
-    ``[pa, pb]``, 3 its midpoint. ``work`` is ``(8, 4)`` scratch. A solution whose centre lies
+    ``[pa, pb]``, 3 its midpoint. ``L (4, 4)``, ``cand (4,)`` and ``rhs (4,)`` are scratch, separate
+    arrays rather than views of one (every view costs two atomic reference-count updates, a
+    tenth of the collapse loop's time when they were views). A solution whose centre lies
     farther from the segment than twice its radius plus the segment length (the mark of an
     ill-conditioned, near-flat system) is treated as singular.
     """
-    L = work[0:4]
-    cand = work[4]
-    rhs = work[5]
     seg_len = 0.0
     for i in range(3):
         seg_len += (pb[i] - pa[i]) ** 2
@@ -269,6 +272,5 @@ def minimise_into(
 def minimise(A: np.ndarray, b: np.ndarray, c: float, pa: np.ndarray, pb: np.ndarray, rmax: float):
     """Allocating convenience form of :func:`minimise_into`: ``(sphere (4,), cost, stage)``."""
     out = np.zeros(4)
-    work = np.zeros((8, 4))
-    cost, stage = minimise_into(A, b, c, pa, pb, rmax, out, work)
+    cost, stage = minimise_into(A, b, c, pa, pb, rmax, out, np.zeros((4, 4)), np.zeros(4), np.zeros(4))
     return out, cost, stage

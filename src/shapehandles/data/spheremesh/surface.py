@@ -20,6 +20,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from shapehandles.threads import map_rows, threads_for
+
 
 SKELETON_SAMPLES = 32
 
@@ -56,39 +58,47 @@ def hull_meshes(params: np.ndarray, subdivisions: int = 2) -> tuple[np.ndarray, 
     return verts.reshape(-1, 3), faces, owner
 
 
-@njit(cache=True)
-def _edge_value(px, py, pz, c, i, j, ri, rj) -> float:
-    """Signed distance to the round cone hull of balls ``i`` and ``j`` (scalar code: no temporaries)."""
-    dx, dy, dz = c[j, 0] - c[i, 0], c[j, 1] - c[i, 1], c[j, 2] - c[i, 2]
-    qx, qy, qz = px - c[i, 0], py - c[i, 1], pz - c[i, 2]
+@njit(cache=True, nogil=True)
+def _edge_value(px, py, pz, c, h, i, j, ri, rj) -> float:
+    """Signed distance to the round cone hull of balls ``i`` and ``j`` of handle ``h`` of ``c (K, 3, 3)``
+    (scalar code: no temporaries, no views)."""
+    dx, dy, dz = c[h, j, 0] - c[h, i, 0], c[h, j, 1] - c[h, i, 1], c[h, j, 2] - c[h, i, 2]
+    qx, qy, qz = px - c[h, i, 0], py - c[h, i, 1], pz - c[h, i, 2]
     L = np.sqrt(dx * dx + dy * dy + dz * dz)
     t = 1.0 if rj > ri else 0.0
     if L > 1e-10:
         a = (qx * dx + qy * dy + qz * dz) / L
-        h = np.sqrt(max(qx * qx + qy * qy + qz * qz - a * a, 0.0))
+        perp = np.sqrt(max(qx * qx + qy * qy + qz * qz - a * a, 0.0))
         k = (rj - ri) / L
         if abs(k) < 1.0 - 1e-9:
-            t = min(max((a + k * h / np.sqrt(1.0 - k * k)) / L, 0.0), 1.0)
+            t = min(max((a + k * perp / np.sqrt(1.0 - k * k)) / L, 0.0), 1.0)
     ex, ey, ez = qx - t * dx, qy - t * dy, qz - t * dz
     return np.sqrt(ex * ex + ey * ey + ez * ez) - (ri + t * (rj - ri))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hull_sdf(p: np.ndarray, r: np.ndarray, c: np.ndarray) -> float:
     """Signed distance from ``p`` to the hull of balls ``(c[i], r[i])``: exact outside, negative inside.
 
     The three round-cone edges, and the tangent plane facing ``p`` when its foot point falls inside
     the triangle (same construction as the torch kernel).
     """
-    px, py, pz = p[0], p[1], p[2]
+    return _hull_sdf_at(p[0], p[1], p[2], r.reshape(1, 3), c.reshape(1, 3, 3), 0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _hull_sdf_at(px, py, pz, R, C, h) -> float:
+    """:func:`hull_sdf` of handle ``h`` of ``R (K, 3)``, ``C (K, 3, 3)``, reading them in place: the
+    loops over points and handles make no views (each would cost two atomic reference counts)."""
+    r0, r1, r2 = R[h, 0], R[h, 1], R[h, 2]
     best = min(
-        _edge_value(px, py, pz, c, 0, 1, r[0], r[1]),
-        min(_edge_value(px, py, pz, c, 1, 2, r[1], r[2]), _edge_value(px, py, pz, c, 0, 2, r[0], r[2])),
+        _edge_value(px, py, pz, C, h, 0, 1, r0, r1),
+        min(_edge_value(px, py, pz, C, h, 1, 2, r1, r2), _edge_value(px, py, pz, C, h, 0, 2, r0, r2)),
     )
-    e1x, e1y, e1z = c[1, 0] - c[0, 0], c[1, 1] - c[0, 1], c[1, 2] - c[0, 2]
-    e2x, e2y, e2z = c[2, 0] - c[0, 0], c[2, 1] - c[0, 1], c[2, 2] - c[0, 2]
-    dr1 = r[1] - r[0]
-    dr2 = r[2] - r[0]
+    e1x, e1y, e1z = C[h, 1, 0] - C[h, 0, 0], C[h, 1, 1] - C[h, 0, 1], C[h, 1, 2] - C[h, 0, 2]
+    e2x, e2y, e2z = C[h, 2, 0] - C[h, 0, 0], C[h, 2, 1] - C[h, 0, 1], C[h, 2, 2] - C[h, 0, 2]
+    dr1 = r1 - r0
+    dr2 = r2 - r0
     g11 = e1x * e1x + e1y * e1y + e1z * e1z
     g12 = e1x * e2x + e1y * e2y + e1z * e2z
     g22 = e2x * e2x + e2y * e2y + e2z * e2z
@@ -104,7 +114,7 @@ def hull_sdf(p: np.ndarray, r: np.ndarray, c: np.ndarray) -> float:
     nx, ny, nz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
     nn = np.sqrt(nx * nx + ny * ny + nz * nz)
     nx, ny, nz = nx / nn, ny / nn, nz / nn
-    rx, ry, rz = px - c[0, 0], py - c[0, 1], pz - c[0, 2]
+    rx, ry, rz = px - C[h, 0, 0], py - C[h, 0, 1], pz - C[h, 0, 2]
     s0 = rx * nx + ry * ny + rz * nz
     gamma = np.sqrt(1.0 - m2) * (1.0 if s0 >= 0 else -1.0)
     tx, ty, tz = mx + gamma * nx, my + gamma * ny, mz + gamma * nz
@@ -118,27 +128,27 @@ def hull_sdf(p: np.ndarray, r: np.ndarray, c: np.ndarray) -> float:
     if l1 < -1e-9 or l2 < -1e-9 or l3 < -1e-9:
         return best
     l1, l2, l3 = max(l1, 0.0), max(l2, 0.0), max(l3, 0.0)
-    fx = px - (l1 * c[0, 0] + l2 * c[1, 0] + l3 * c[2, 0])
-    fy = py - (l1 * c[0, 1] + l2 * c[1, 1] + l3 * c[2, 1])
-    fz = pz - (l1 * c[0, 2] + l2 * c[1, 2] + l3 * c[2, 2])
-    face = np.sqrt(fx * fx + fy * fy + fz * fz) - (l1 * r[0] + l2 * r[1] + l3 * r[2])
+    fx = px - (l1 * C[h, 0, 0] + l2 * C[h, 1, 0] + l3 * C[h, 2, 0])
+    fy = py - (l1 * C[h, 0, 1] + l2 * C[h, 1, 1] + l3 * C[h, 2, 1])
+    fz = pz - (l1 * C[h, 0, 2] + l2 * C[h, 1, 2] + l3 * C[h, 2, 2])
+    face = np.sqrt(fx * fx + fy * fy + fz * fz) - (l1 * r0 + l2 * r1 + l3 * r2)
     return min(best, face)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _union_sdf(points, r, c, centre, reach, skip):
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
-        p = points[i]
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         best = np.inf
         for k in range(r.shape[0]):
             if k == skip[i]:
                 continue
-            dx, dy, dz = p[0] - centre[k, 0], p[1] - centre[k, 1], p[2] - centre[k, 2]
+            dx, dy, dz = px - centre[k, 0], py - centre[k, 1], pz - centre[k, 2]
             lower = np.sqrt(dx * dx + dy * dy + dz * dz) - reach[k]  # bounding-sphere lower bound
             if lower >= best:
                 continue
-            best = min(best, hull_sdf(p, r[k], c[k]))
+            best = min(best, _hull_sdf_at(px, py, pz, r, c, k))
         out[i] = best
     return out
 
@@ -152,18 +162,18 @@ def _hidden(points, r, c, lo, hi, skip, tol):
     """
     out = np.zeros(points.shape[0], np.bool_)
     for i in range(points.shape[0]):
-        p = points[i]
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         t = tol[skip[i]]
         for k in range(r.shape[0]):
             if k == skip[i]:
                 continue
             if (
-                p[0] <= lo[k, 0] + t or p[0] >= hi[k, 0] - t
-                or p[1] <= lo[k, 1] + t or p[1] >= hi[k, 1] - t
-                or p[2] <= lo[k, 2] + t or p[2] >= hi[k, 2] - t
+                px <= lo[k, 0] + t or px >= hi[k, 0] - t
+                or py <= lo[k, 1] + t or py >= hi[k, 1] - t
+                or pz <= lo[k, 2] + t or pz >= hi[k, 2] - t
             ):
                 continue
-            if hull_sdf(p, r[k], c[k]) < -t:
+            if _hull_sdf_at(px, py, pz, r, c, k) < -t:
                 out[i] = True
                 break
     return out
@@ -185,7 +195,8 @@ def union_sdf(points: np.ndarray, params: np.ndarray, skip: np.ndarray | None = 
     if len(r) == 0:
         return np.full(len(pts), np.inf)
     centre, reach = _bounding(r, c)
-    return _union_sdf(pts, np.ascontiguousarray(r), np.ascontiguousarray(c), centre, reach, skip.astype(np.int64))
+    r, c, skip = np.ascontiguousarray(r), np.ascontiguousarray(c), skip.astype(np.int64)
+    return np.concatenate(map_rows(lambda s: _union_sdf(pts[s], r, c, centre, reach, skip[s]), len(pts)))
 
 
 def sample_sphere_mesh(params: np.ndarray, n: int, seed: int = 0, subdivisions: int = 2) -> np.ndarray:
@@ -275,6 +286,14 @@ def _nearest(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
     return out
 
 
+def _sample_tree(points: np.ndarray):
+    """A k-d tree of a sphere-mesh's samples, built once and queried once: an unbalanced tree
+    builds in about half the time and answers the same exact nearest distances."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
 WITNESSES = 64  # mesh samples farthest from a rejected sphere-mesh, tried first on the next one
 
 
@@ -290,13 +309,11 @@ class SurfaceDistance:
 
     def __call__(self, params: np.ndarray, n: int, seed: int = 0) -> tuple[float, float]:
         """``(hausdorff, mean)``: the max and the average of the two one-sided mean distances."""
-        from scipy.spatial import cKDTree
-
         sm = sample_sphere_mesh(params, n, seed)
         if len(sm) == 0:
             return float("inf"), float("inf")
-        d_sm = self.tree.query(sm)[0]
-        d_mesh = cKDTree(sm).query(self.points)[0]
+        d_sm = self.tree.query(sm, workers=threads_for())[0]
+        d_mesh = _sample_tree(sm).query(self.points, workers=threads_for())[0]
         return float(max(d_sm.max(), d_mesh.max())), float(0.5 * (d_sm.mean() + d_mesh.mean()))
 
     def below(self, params: np.ndarray, n: int, seed: int, bound: float) -> tuple[float, float | None]:
@@ -311,8 +328,6 @@ class SurfaceDistance:
         all of these pays for a k-d tree of its own samples, and then gets exactly ``__call__``'s
         values (same samples, same queries).
         """
-        from scipy.spatial import cKDTree
-
         margin = bound * (1.0 + 1e-9)  # for the rounding of the signed distance
         if len(self.witnesses):
             outside = union_sdf(self.points[self.witnesses], params).max()
@@ -329,10 +344,10 @@ class SurfaceDistance:
             d = _nearest(self.points[self.witnesses], sm)
             if d.max() >= bound:
                 return float(d.max()), None
-        d_sm = self.tree.query(sm, distance_upper_bound=bound)[0]  # inf beyond the cut-off
+        d_sm = self.tree.query(sm, distance_upper_bound=bound, workers=threads_for())[0]  # inf beyond the cut-off
         if d_sm.max() >= bound:
             return float(max(bound, d_sm[np.isfinite(d_sm)].max(initial=0.0))), None
-        d_mesh = cKDTree(sm).query(self.points)[0]
+        d_mesh = _sample_tree(sm).query(self.points, workers=threads_for())[0]
         h = float(max(d_sm.max(), d_mesh.max()))
         if h >= bound:
             self.witnesses = np.argsort(d_mesh, kind="stable")[-WITNESSES:]
