@@ -389,3 +389,28 @@ def test_export_writes_the_source_frame_by_default(handles, tmp_path, capsys):
     src = trimesh.load(tmp_path / "src.obj", process=False).vertices
     can = trimesh.load(tmp_path / "can.obj", process=False).vertices
     np.testing.assert_allclose(src, 2.0 * can + [10.0, 0.0, 0.0], atol=1e-5)  # x_source = scale * x + center
+
+
+@pytest.mark.parametrize("writer", ["file", "folder"])
+def test_a_stop_raised_as_the_temporary_is_created_leaves_nothing(tmp_path, monkeypatch, writer):
+    """Python raises a signal handler's exception (Ctrl-C, a worker's SIGTERM) right after a call
+    returns, so a stop can land between creating the temporary and holding its name (seen in CI:
+    a `.tmp.json` left behind). Emulated here: the creating call succeeds, then the stop is raised."""
+    name = "open" if writer == "file" else "mkdir"
+    real = getattr(os, name)
+
+    def then_stop(*args, **kwargs):
+        out = real(*args, **kwargs)
+        if writer == "file":
+            os.close(out)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(atomic.os, name, then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        if writer == "file":
+            atomic.write_text(tmp_path / "out.json", "{}")
+        else:
+            with atomic.atomic_folder(tmp_path / "out"):
+                pass
+    monkeypatch.setattr(atomic.os, name, real)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -42,25 +42,29 @@ def _temp_name(dest: Path, kind: str) -> Path:
     return dest.parent / f".{dest.name}.{secrets.token_hex(4)}.{kind}{dest.suffix}"
 
 
-def _create_temp_file(dest: Path) -> Path:
-    """Create an empty temporary file beside ``dest`` with the mode ``open(dest, "w")`` would give."""
+def _create_temp_file(dest: Path, claimed: list[Path]) -> Path:
+    """Create an empty temporary file beside ``dest`` with the mode ``open(dest, "w")`` would give.
+
+    Its name goes into ``claimed`` before the file is created, so that a stop (Ctrl-C, SIGTERM)
+    raised the moment a call returns, before the caller holds the name, still lets the caller
+    remove it: Python raises signal handlers' exceptions right after a call, not only inside
+    ``try`` blocks.
+    """
     for _ in range(100):
         tmp = _temp_name(dest, "tmp")
+        claimed.append(tmp)
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies
         except FileExistsError:
+            claimed.pop()  # someone else's file: never removed by us
             continue
         except OSError as e:
             raise _write_error(dest, e) from None
         try:
             with contextlib.suppress(FileNotFoundError):
                 os.fchmod(fd, os.stat(dest).st_mode & 0o7777)  # replacing a file keeps its mode
-        except BaseException:  # a stop (Ctrl-C, SIGTERM) or an error here must not leave the file behind
+        finally:
             os.close(fd)
-            with contextlib.suppress(OSError):
-                tmp.unlink()
-            raise
-        os.close(fd)
         return tmp
     raise ShapeHandlesError(f"cannot write {dest}: no free temporary name beside it")
 
@@ -84,13 +88,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """
     dest = Path(path)
     _parent_folder(dest)
-    tmp = _create_temp_file(dest)
+    claimed: list[Path] = []
     try:
+        tmp = _create_temp_file(dest, claimed)
         yield tmp
         os.replace(tmp, dest)
     except BaseException as e:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+        for t in claimed:
+            with contextlib.suppress(OSError):
+                t.unlink()
         if isinstance(e, OSError):
             raise _write_error(dest, e) from None
         raise
@@ -131,18 +137,21 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
     else:
         _parent_folder(dest)
         stage = _temp_name(dest, "staging")
+    ours = True  # False once the name turns out to be someone else's folder
     try:
-        os.mkdir(stage, 0o777)  # the umask applies, as for a plain mkdir
-    except OSError as e:
-        raise _write_error(dest, e) from None
-    try:
+        try:  # inside the clean-up's try: a stop raised as mkdir returns still removes the folder
+            os.mkdir(stage, 0o777)  # the umask applies, as for a plain mkdir
+        except OSError as e:
+            ours = not isinstance(e, FileExistsError)
+            raise _write_error(dest, e) from None
         yield stage
         if merge or not _rename_new(stage, dest):
             for f in sorted(stage.iterdir()):
                 os.replace(f, dest / f.name)
             stage.rmdir()
     except BaseException as e:
-        shutil.rmtree(stage, ignore_errors=True)
+        if ours:
+            shutil.rmtree(stage, ignore_errors=True)
         if isinstance(e, OSError):
             raise _write_error(dest, e) from None
         if isinstance(e, ShapeHandlesError):  # name the file as the user will look for it
