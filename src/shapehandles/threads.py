@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
@@ -69,9 +70,27 @@ def _shared_pool(k: int) -> ThreadPoolExecutor:
     return _pool
 
 
+_inline = 0  # > 0 inside inline_only()
+
+
+@contextmanager
+def inline_only() -> Iterator[None]:
+    """Run :func:`map_rows` and :func:`beside` work inline, on the calling thread, in this block.
+
+    For code under a SIGALRM time limit (``prepare``'s per-shape limit): a CI run saw a shape
+    finish under a 1 ms limit while pool threads were at work, so limited work stays on one thread.
+    """
+    global _inline
+    _inline += 1
+    try:
+        yield
+    finally:
+        _inline -= 1
+
+
 def _in_pool() -> bool:
     # work started from a pool thread runs inline: pool threads waiting on each other could deadlock
-    return threading.current_thread().name.startswith(_POOL_NAME)
+    return _inline > 0 or threading.current_thread().name.startswith(_POOL_NAME)
 
 
 def map_rows(fn: Callable[[slice], T], n: int, min_rows: int = 2048) -> list[T]:

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 
 from shapehandles.lifeline import die_with_parent
 from shapehandles.threads import ENV as THREADS_ENV
-from shapehandles.threads import threads_for
+from shapehandles.threads import inline_only, threads_for
 
 T = TypeVar("T")
 
@@ -64,7 +64,8 @@ def time_limit(seconds: float | None) -> Iterator[None]:
     previous = signal.signal(signal.SIGALRM, on_alarm)
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
-        yield
+        with inline_only():  # the limited work stays on this thread (threads.inline_only)
+            yield
     finally:
         try:
             signal.setitimer(signal.ITIMER_REAL, 0)
