@@ -31,7 +31,8 @@ import numpy as np
 from shapehandles import atomic
 from shapehandles.eval.report import machine
 from shapehandles.handle_file import load_handles, save_handles
-from shapehandles.inference import load_checkpoint, read_points
+from shapehandles.data.points import read_points
+from shapehandles.inference import load_checkpoint
 from shapehandles.up_axis import UP_CHOICES
 
 RESULTS = Path(__file__).parent / "results" / "table1.md"

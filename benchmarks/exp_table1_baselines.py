@@ -133,7 +133,7 @@ class Parser:
         """The parse (and its refinement) in the mesh's frame, each with its seconds."""
         from shapehandles.apps.parse import parse_surface
         from shapehandles.apps.refine import RefineSettings
-        from shapehandles.inference import read_points
+        from shapehandles.data.points import read_points
 
         t0 = time.perf_counter()
         points = read_points(mesh, num_samples=10_000, seed=0)

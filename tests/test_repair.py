@@ -142,7 +142,7 @@ def test_cli_spheremesh_of_a_soup_records_the_repair(tmp_path):
 
 def test_parse_reads_a_soup_mesh_as_its_visible_surface(tmp_path):
     """``parse MESH`` samples what a scanner would see: no point on the faces inside the other box."""
-    from shapehandles.inference import read_points
+    from shapehandles.data.points import read_points
 
     v, f = two_box_soup()
     trimesh.Trimesh(v, f, process=False).export(tmp_path / "soup.obj")

@@ -177,22 +177,3 @@ def load_checkpoint(path: str | os.PathLike, device: str = "auto") -> LoadedMode
     for p in model.parameters():
         p.requires_grad_(False)
     return LoadedModel(config, model, ck.path, dev, ck.preset)
-
-
-POINT_SUFFIXES = (".npy", ".xyz", ".txt", ".ply")
-
-
-def read_points(path: str | os.PathLike, num_samples: int = 10000, seed: int = 0) -> np.ndarray:
-    """Points ``(N, 3)`` from a point file, or ``num_samples`` surface samples of a mesh file."""
-    from shapehandles.data.meshes import MESH_SUFFIXES, load_mesh
-    from shapehandles.data.points import POINT_SUFFIXES, mesh_points, read_point_file
-
-    p = Path(path)
-    pts = read_point_file(p)
-    if pts is not None:
-        return pts
-    if p.suffix.lower() not in MESH_SUFFIXES:
-        raise ShapeHandlesError(f"{p}: unsupported input type {p.suffix.lower()!r} (meshes: {', '.join(MESH_SUFFIXES)}; "
-                                f"points: {' '.join(POINT_SUFFIXES)})")
-    mesh = load_mesh(p)
-    return mesh.frame.to_source(mesh_points(mesh.vertices, mesh.faces, num_samples, seed))  # a soup: its visible surface

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shapehandles.data.meshes import face_areas, sample_surface
+from shapehandles.data.meshes import MESH_SUFFIXES, face_areas, load_mesh, sample_surface
 from shapehandles.data.repair import is_closed_manifold, visible_points
 from shapehandles.data.sources.base import Shape
 from shapehandles.errors import ShapeHandlesError
@@ -126,3 +126,17 @@ def _ply_without_faces(p: Path) -> bool:
         if len(parts) == 3 and parts[:2] == ["element", "face"]:
             return parts[2] == "0"
     return True
+
+
+def read_points(path: str | os.PathLike, num_samples: int = 10000, seed: int = 0) -> np.ndarray:
+    """Points ``(N, 3)`` from a point file, or ``num_samples`` surface samples of a mesh file
+    (for a soup, its visible surface), in the file's own coordinates."""
+    p = Path(path)
+    pts = read_point_file(p)
+    if pts is not None:
+        return pts
+    if p.suffix.lower() not in MESH_SUFFIXES:
+        raise ShapeHandlesError(f"{p}: unsupported input type {p.suffix.lower()!r} (meshes: {', '.join(MESH_SUFFIXES)}; "
+                                f"points: {' '.join(POINT_SUFFIXES)})")
+    mesh = load_mesh(p)
+    return mesh.frame.to_source(mesh_points(mesh.vertices, mesh.faces, num_samples, seed))

@@ -149,7 +149,7 @@ def parse_like_cli(model: Any, path: Path, up: str) -> tuple[HandleSet, HandleSe
     """``parse PATH --up UP`` and ``parse PATH --up UP --refine`` (seed 0, default steps): both sets and the timings."""
     from shapehandles.apps.parse import parse_surface
     from shapehandles.apps.refine import RefineSettings
-    from shapehandles.inference import read_points
+    from shapehandles.data.points import read_points
 
     t0 = time.perf_counter()
     points = read_points(path, num_samples=NUM_SAMPLES, seed=0)

@@ -46,17 +46,21 @@ def main(
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
     """
-    from shapehandles.apps.parse import parse_surface
+    from shapehandles.cli.ahead import ahead
     from shapehandles.cli.guards import output_file
+    from shapehandles.data.points import read_points
     from shapehandles.errors import ShapeHandlesError
-    from shapehandles.handle_file import save_handles
-    from shapehandles.inference import MIN_POINTS, read_points
 
     output_file(out, (".json",), inputs=(source, checkpoint))
     if steps is not None and (steps < 1 or not refine):
         raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
-    model, name = _model(checkpoint, category, handles)
-    points = read_points(source, num_samples=num_samples, seed=seed)
+    with ahead(read_points, source, num_samples, seed) as pending:  # read and sampled while torch loads
+        model, name = _model(checkpoint, category, handles)
+        points = pending.result()
+    from shapehandles.apps.parse import parse_surface
+    from shapehandles.handle_file import save_handles
+    from shapehandles.inference import MIN_POINTS
+
     if len(points) < MIN_POINTS:
         raise ShapeHandlesError(f"{source}: too few points to parse ({len(points)}, need at least {MIN_POINTS})")
     settings = None
