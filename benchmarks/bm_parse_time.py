@@ -1,0 +1,135 @@
+"""`shapehandles parse` with each shipped model, cold (start-up included), against a baseline revision.
+
+Issue #17's budget: one mesh parsed with a shipped model in at most 2 s wall on this CPU,
+start-up included (5 s with ``--refine``). Each row is a real mesh of the kind the model was
+trained on, parsed as a user would (``--up auto``); each run is a fresh process, as from a shell.
+The baseline (``--baseline REV``, a git worktree) and this tree take turns row by row, in a
+rotating order, so that a machine whose speed drifts slows them alike; the handle files of the
+two must be equal (apart from the checkpoint's path), which is checked. ``--refine`` runs of this
+tree follow. ``import torch`` alone is timed too: most of what is left.
+
+    python benchmarks/bm_parse_time.py --baseline REV [--rounds 3] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+# (mesh under the data root, --category, --handles): one per shipped model
+ROWS = (
+    ("coseg_chairs/meshes/0002.obj", "chair", "cuboid"),
+    ("coseg_chairs/meshes/0002.obj", "chair", "sphere_mesh"),
+    ("psb/airplane/off/69.off", "airplane", "sphere_mesh"),
+    ("psb/table/off/145.off", "table", "cuboid"),
+    ("infomr/RectangleTable/D00187.obj", "table", "sphere_mesh"),
+    ("tosca/cat0.off", "animal", "sphere_mesh"),
+)
+
+
+def timed(cmd: list[str], src: Path) -> float:
+    """Wall seconds of one fresh process running ``cmd`` with ``src`` on the path."""
+    env = {**os.environ, "PYTHONPATH": str(src), "PYTHONWARNINGS": "ignore"}
+    t = time.perf_counter()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    if proc.returncode != 0:
+        sys.exit(f"{' '.join(cmd)} failed: {proc.stderr.strip()}")
+    return wall
+
+
+def parse_cmd(mesh: Path, category: str, handles: str, out: Path, refine: bool = False) -> list[str]:
+    return [sys.executable, "-m", "shapehandles.cli.main", "parse", str(mesh), "--category", category,
+            "--handles", handles, "--up", "auto", "-o", str(out)] + (["--refine"] if refine else [])
+
+
+def handles_of(path: Path) -> dict:
+    """A handle file without its checkpoint path (it names the tree that wrote it)."""
+    d = json.loads(path.read_text())
+    d.get("meta", {}).pop("checkpoint", None)
+    return d
+
+
+def main() -> None:
+    from shapehandles import atomic
+    from shapehandles.data.paths import data_root
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", required=True, help="git revision to compare against (checked out in a worktree)")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks/results/parse_time.md")
+    args = ap.parse_args()
+    root = data_root()
+    missing = [r[0] for r in ROWS if not (root / r[0]).is_file()]
+    if missing:
+        sys.exit(f"meshes not found under {root} (set SHAPEHANDLES_DATA): {', '.join(missing)}")
+    git = ["git", "-C", str(REPO)]
+    rev = subprocess.run([*git, "rev-parse", "--short", args.baseline], capture_output=True, text=True, check=True).stdout.strip()
+    head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    dirty = bool(subprocess.run([*git, "status", "--porcelain", "src"], capture_output=True, text=True).stdout.strip())
+    variants = (f"baseline {rev}", "this tree")
+    walls = {(v, r): [] for v in variants for r in range(len(ROWS))}
+    refined, torch_import, load = {}, [], [os.getloadavg()[0]]
+    with tempfile.TemporaryDirectory(prefix="bm_parse_time_") as tmp:
+        tree = Path(tmp) / "baseline"
+        subprocess.run([*git, "worktree", "add", "--detach", "-q", str(tree), rev], check=True)
+        try:
+            srcs = {variants[0]: tree / "src", variants[1]: REPO / "src"}
+            outs = {v: Path(tmp) / f"{k}.json" for k, v in enumerate(variants)}
+            timed(parse_cmd(root / ROWS[0][0], *ROWS[0][1:], outs[variants[1]]), srcs[variants[1]])  # warm the file cache
+            mismatched = set()
+            for rnd in range(args.rounds):
+                for r, (mesh, cat, handles) in enumerate(ROWS):
+                    order = variants if (r + rnd) % 2 == 0 else variants[::-1]
+                    for v in order:
+                        walls[v, r].append(timed(parse_cmd(root / mesh, cat, handles, outs[v]), srcs[v]))
+                    if handles_of(outs[variants[0]]) != handles_of(outs[variants[1]]):
+                        mismatched.add(r)
+                    torch_import.append(timed([sys.executable, "-c", "import torch"], srcs[variants[1]]))
+                    load.append(os.getloadavg()[0])
+                print(f"round {rnd + 1}/{args.rounds} done", file=sys.stderr)
+            for r, (mesh, cat, handles) in enumerate(ROWS):
+                refined[r] = min(timed(parse_cmd(root / mesh, cat, handles, Path(tmp) / "r.json", refine=True), srcs[variants[1]])
+                                 for _ in range(max(1, args.rounds - 1)))
+        finally:
+            subprocess.run([*git, "worktree", "remove", "--force", str(tree)], check=False)
+
+    def med(v: str, r: int) -> float:
+        return statistics.median(walls[v, r])
+
+    lines = [
+        "# `shapehandles parse` with each shipped model, cold, against a baseline in the same run",
+        "",
+        f"Command: `python benchmarks/bm_parse_time.py --baseline {args.baseline} --rounds {args.rounds}` "
+        f"(this tree: {head}{' + uncommitted changes' if dirty else ''}; baseline: {rev}).  ",
+        f"Machine: {os.uname().machine}, {len(os.sched_getaffinity(0))} cores; load average {min(load):.2f}-{max(load):.2f} "
+        f"while it ran. `import torch` alone: median {statistics.median(torch_import):.2f} s "
+        f"({min(torch_import):.2f}-{max(torch_import):.2f}).  ",
+        "Each cell: the median wall time of fresh `shapehandles parse MESH --category C --handles H --up auto -o OUT.json` "
+        f"processes ({args.rounds} rounds, the variants in turn); `--refine`: this tree, the best of "
+        f"{max(1, args.rounds - 1)}. The issue's budget: 2 s, 5 s with `--refine`.  ",
+        f"Handle files equal across the variants: {'yes' if not mismatched else 'NO: ' + ', '.join(ROWS[r][0] for r in sorted(mismatched))}.",
+        "",
+        f"| mesh | model | {variants[0]} | this tree | ratio | this tree, `--refine` |",
+        "|---|---|---:|---:|---:|---:|",
+        *(f"| `{mesh}` | {cat}-{handles.replace('_', '')} | {med(variants[0], r):.2f} s | {med(variants[1], r):.2f} s | "
+          f"{med(variants[0], r) / med(variants[1], r):.2f}x | {refined[r]:.2f} s |" for r, (mesh, cat, handles) in enumerate(ROWS)),
+        "",
+    ]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(args.out, "\n".join(lines))
+    print("\n".join(lines))
+    if mismatched:
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
