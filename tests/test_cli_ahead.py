@@ -121,3 +121,26 @@ def test_parse_gives_the_same_file_with_and_without_the_child(tmp_path):
     cli_main([*args, "-o", str(tmp_path / "plain.json")])
     forked, plain = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("forked", "plain"))
     assert forked == plain
+
+
+def test_an_interrupt_while_waiting_for_the_child_stops_it_cleanly():
+    """Ctrl-C (here SIGALRM raising KeyboardInterrupt) during ``result()``: no error from the clean-up, child reaped."""
+    out = run_script("""
+        def interrupt(*_):
+            raise KeyboardInterrupt
+        signal.signal(signal.SIGALRM, interrupt)
+        signal.setitimer(signal.ITIMER_REAL, 0.5)
+        try:
+            with ahead(time.sleep, 60) as pending:
+                pid = pending._pid
+                pending.result()
+        except KeyboardInterrupt:
+            interrupted = True
+        try:
+            os.kill(pid, 0)
+            alive = True
+        except ProcessLookupError:
+            alive = False
+        print(json.dumps({"interrupted": interrupted, "alive": alive}))
+    """)
+    assert out == {"interrupted": True, "alive": False}

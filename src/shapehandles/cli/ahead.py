@@ -67,9 +67,9 @@ class Ahead:
     def result(self) -> np.ndarray:
         """The array: the child's, or ``fn(*args)`` computed here."""
         if self._pid is not None:
-            with os.fdopen(self._read, "rb") as pipe:
+            fd, self._read = self._read, None  # the file object owns (and closes) it from here on
+            with os.fdopen(fd, "rb") as pipe:
                 data = pipe.read()
-            self._read = None
             _, status = os.waitpid(self._pid, 0)
             self._pid = None
             if os.waitstatus_to_exitcode(status) == 0:
