@@ -36,11 +36,11 @@ def can_fork() -> bool:
 class Ahead:
     """``fn(*args)`` running in a forked child, or deferred to :meth:`result` (see module docstring)."""
 
-    def __init__(self, fn: Callable[..., np.ndarray], *args, fork: bool | None = None):
+    def __init__(self, fn: Callable[..., np.ndarray], *args):
         self._fn, self._args = fn, args
         self._pid, self._read = None, None
         self.from_child = False  # whether result() gave the child's array
-        if can_fork() if fork is None else fork:
+        if can_fork():
             self._start()
 
     def _start(self) -> None:
@@ -102,6 +102,6 @@ class Ahead:
         self.close()
 
 
-def ahead(fn: Callable[..., np.ndarray], *args, fork: bool | None = None) -> Ahead:
-    """Start ``fn(*args)`` in a forked child where :func:`can_fork` (or ``fork``) says so."""
-    return Ahead(fn, *args, fork=fork)
+def ahead(fn: Callable[..., np.ndarray], *args) -> Ahead:
+    """Start ``fn(*args)`` in a forked child where :func:`can_fork` says so."""
+    return Ahead(fn, *args)

@@ -104,7 +104,8 @@ def repair_soup(vertices: np.ndarray, faces: np.ndarray, resolution: int = RESOL
     grid = _points(axes)
     field = _signed_distance(v, f, axes, cell)
     centroid = v[f].mean(axis=1)
-    sheet = f[_open_side(v, f, centroid, np.arange(len(f)), THIN_CELLS * cell, both=True)]  # no solid THIN_CELLS deep on either side
+    # no solid THIN_CELLS deep on either side
+    sheet = f[_open_side(v, f, centroid, np.arange(len(f)), THIN_CELLS * cell, both=True)]
     near = np.flatnonzero(np.abs(field) < offset + 2 * cell)  # farther, the shells cannot change the sign
     if len(sheet) and len(near):
         to_sheet = np.sqrt(igl.point_mesh_squared_distance(grid[near], v, np.ascontiguousarray(sheet))[0])
