@@ -77,8 +77,9 @@ _inline = 0  # > 0 inside inline_only()
 def inline_only() -> Iterator[None]:
     """Run :func:`map_rows` and :func:`beside` work inline, on the calling thread, in this block.
 
-    For code under a SIGALRM time limit (``prepare``'s per-shape limit): a CI run saw a shape
-    finish under a 1 ms limit while pool threads were at work, so limited work stays on one thread.
+    For code under a SIGALRM time limit (``prepare``'s per-shape limit): the alarm stops only the
+    main thread, so work on pool threads would run on after a timeout (a hang there would never
+    end, and the next shape's work would queue behind it).
     """
     global _inline
     _inline += 1

@@ -52,13 +52,18 @@ def time_limit(seconds: float | None) -> Iterator[None]:
 
     A SIGALRM timer of the main thread (the only one a worker or ``--workers 1`` runs shapes in;
     elsewhere, or without SIGALRM, there is no limit). Python takes the signal between bytecodes,
-    so one long native call (a numba kernel) runs to its end before the shape stops.
+    so one long native call (a numba kernel) runs to its end before the shape stops. Where the
+    signal lands in code that cannot raise (a ``__del__``, a ``gc`` callback: Python prints
+    "Exception ignored" and goes on), the body runs on, and ``TimedOut`` is raised when it ends.
     """
     if not seconds or not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
         yield
         return
+    fired = False
 
     def on_alarm(signum: int, frame: Any) -> None:
+        nonlocal fired
+        fired = True
         raise TimedOut(seconds)
 
     previous = signal.signal(signal.SIGALRM, on_alarm)
@@ -66,6 +71,8 @@ def time_limit(seconds: float | None) -> Iterator[None]:
     try:
         with inline_only():  # the limited work stays on this thread (threads.inline_only)
             yield
+        if fired:  # the raise was swallowed on its way up: the limit holds all the same
+            raise TimedOut(seconds)
     finally:
         try:
             signal.setitimer(signal.ITIMER_REAL, 0)
