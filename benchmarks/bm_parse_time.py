@@ -23,7 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from baseline_tree import REPO, baseline_tree
+
 # (mesh under the data root, --category, --handles): one per shipped model
 ROWS = (
     ("coseg_chairs/meshes/0002.obj", "chair", "cuboid"),
@@ -71,36 +72,27 @@ def main() -> None:
     missing = [r[0] for r in ROWS if not (root / r[0]).is_file()]
     if missing:
         sys.exit(f"meshes not found under {root} (set SHAPEHANDLES_DATA): {', '.join(missing)}")
-    git = ["git", "-C", str(REPO)]
-    rev = subprocess.run([*git, "rev-parse", "--short", args.baseline], capture_output=True, text=True, check=True).stdout.strip()
-    head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    dirty = bool(subprocess.run([*git, "status", "--porcelain", "src"], capture_output=True, text=True).stdout.strip())
-    variants = (f"baseline {rev}", "this tree")
-    walls = {(v, r): [] for v in variants for r in range(len(ROWS))}
     refined, torch_import, load = {}, [], [os.getloadavg()[0]]
-    with tempfile.TemporaryDirectory(prefix="bm_parse_time_") as tmp:
-        tree = Path(tmp) / "baseline"
-        subprocess.run([*git, "worktree", "add", "--detach", "-q", str(tree), rev], check=True)
-        try:
-            srcs = {variants[0]: tree / "src", variants[1]: REPO / "src"}
-            outs = {v: Path(tmp) / f"{k}.json" for k, v in enumerate(variants)}
-            timed(parse_cmd(root / ROWS[0][0], *ROWS[0][1:], outs[variants[1]]), srcs[variants[1]])  # warm the file cache
-            mismatched = set()
-            for rnd in range(args.rounds):
-                for r, (mesh, cat, handles) in enumerate(ROWS):
-                    order = variants if (r + rnd) % 2 == 0 else variants[::-1]
-                    for v in order:
-                        walls[v, r].append(timed(parse_cmd(root / mesh, cat, handles, outs[v]), srcs[v]))
-                    if handles_of(outs[variants[0]]) != handles_of(outs[variants[1]]):
-                        mismatched.add(r)
-                    torch_import.append(timed([sys.executable, "-c", "import torch"], srcs[variants[1]]))
-                    load.append(os.getloadavg()[0])
-                print(f"round {rnd + 1}/{args.rounds} done", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="bm_parse_time_") as tmp, baseline_tree(args.baseline, Path(tmp) / "baseline") as baseline:
+        variants = (f"baseline {baseline.rev}", "this tree")
+        walls = {(v, r): [] for v in variants for r in range(len(ROWS))}
+        srcs = {variants[0]: baseline.tree / "src", variants[1]: REPO / "src"}
+        outs = {v: Path(tmp) / f"{k}.json" for k, v in enumerate(variants)}
+        timed(parse_cmd(root / ROWS[0][0], *ROWS[0][1:], outs[variants[1]]), srcs[variants[1]])  # warm the file cache
+        mismatched = set()
+        for rnd in range(args.rounds):
             for r, (mesh, cat, handles) in enumerate(ROWS):
-                refined[r] = min(timed(parse_cmd(root / mesh, cat, handles, Path(tmp) / "r.json", refine=True), srcs[variants[1]])
-                                 for _ in range(max(1, args.rounds - 1)))
-        finally:
-            subprocess.run([*git, "worktree", "remove", "--force", str(tree)], check=False)
+                order = variants if (r + rnd) % 2 == 0 else variants[::-1]
+                for v in order:
+                    walls[v, r].append(timed(parse_cmd(root / mesh, cat, handles, outs[v]), srcs[v]))
+                if handles_of(outs[variants[0]]) != handles_of(outs[variants[1]]):
+                    mismatched.add(r)
+                torch_import.append(timed([sys.executable, "-c", "import torch"], srcs[variants[1]]))
+                load.append(os.getloadavg()[0])
+            print(f"round {rnd + 1}/{args.rounds} done", file=sys.stderr)
+        for r, (mesh, cat, handles) in enumerate(ROWS):
+            refined[r] = min(timed(parse_cmd(root / mesh, cat, handles, Path(tmp) / "r.json", refine=True), srcs[variants[1]])
+                             for _ in range(max(1, args.rounds - 1)))
 
     def med(v: str, r: int) -> float:
         return statistics.median(walls[v, r])
@@ -109,7 +101,7 @@ def main() -> None:
         "# `shapehandles parse` with each shipped model, cold, against a baseline in the same run",
         "",
         f"Command: `python benchmarks/bm_parse_time.py --baseline {args.baseline} --rounds {args.rounds}` "
-        f"(this tree: {head}{' + uncommitted changes' if dirty else ''}; baseline: {rev}).  ",
+        f"({baseline.describe()}).  ",
         f"Machine: {os.uname().machine}, {len(os.sched_getaffinity(0))} cores; load average {min(load):.2f}-{max(load):.2f} "
         f"while it ran. `import torch` alone: median {statistics.median(torch_import):.2f} s "
         f"({min(torch_import):.2f}-{max(torch_import):.2f}).  ",

@@ -29,7 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from baseline_tree import REPO, baseline_tree
+
 CATEGORIES = ("airplane", "chair", "fourleg", "table")
 
 WORKER = r"""
@@ -104,34 +105,28 @@ def main() -> None:
     if not root.is_dir():
         sys.exit(f"PSB meshes not found under {root} (set SHAPEHANDLES_DATA)")
     cores = available_cores()
-    rev = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", args.baseline], capture_output=True, text=True, check=True).stdout.strip()
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    dirty = bool(subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "src"], capture_output=True, text=True).stdout.strip())
-    with tempfile.TemporaryDirectory(prefix="bm_spheremesh_speed_") as tmp:
-        tree, meshes = Path(tmp) / "baseline", Path(tmp) / "meshes"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(tree), rev], check=True)
-        try:
-            meshes.mkdir()
-            ids = held_out_size_meshes(root, args.min_faces, args.max_faces, meshes)
-            variants = [Variant(f"baseline {rev}, 1 thread", tree / "src", 1, meshes), Variant("1 thread", REPO / "src", 1, meshes)]
-            if cores > 1:
-                variants.append(Variant(f"{cores} threads", REPO / "src", cores, meshes))
-            for v in variants:  # start-up, imports and numba's cache out of the timings
-                v.run(ids[0])
-            load = [os.getloadavg()[0]]
-            results: dict[str, dict[str, list[dict]]] = {v.name: {i: [] for i in ids} for v in variants}
-            t0 = time.time()
-            for r in range(args.rounds):
-                for k, shape_id in enumerate(ids):
-                    turn = (k + r) % len(variants)
-                    for v in variants[turn:] + variants[:turn]:
-                        results[v.name][shape_id].append(v.run(shape_id))
-                    load.append(os.getloadavg()[0])
-                print(f"round {r + 1}/{args.rounds} done ({time.time() - t0:.0f} s)", file=sys.stderr)
-            for v in variants:
-                v.close()
-        finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], check=False)
+    with tempfile.TemporaryDirectory(prefix="bm_spheremesh_speed_") as tmp, \
+            baseline_tree(args.baseline, Path(tmp) / "baseline") as baseline:
+        tree, meshes, rev = baseline.tree, Path(tmp) / "meshes", baseline.rev
+        meshes.mkdir()
+        ids = held_out_size_meshes(root, args.min_faces, args.max_faces, meshes)
+        variants = [Variant(f"baseline {rev}, 1 thread", tree / "src", 1, meshes), Variant("1 thread", REPO / "src", 1, meshes)]
+        if cores > 1:
+            variants.append(Variant(f"{cores} threads", REPO / "src", cores, meshes))
+        for v in variants:  # start-up, imports and numba's cache out of the timings
+            v.run(ids[0])
+        load = [os.getloadavg()[0]]
+        results: dict[str, dict[str, list[dict]]] = {v.name: {i: [] for i in ids} for v in variants}
+        t0 = time.time()
+        for r in range(args.rounds):
+            for k, shape_id in enumerate(ids):
+                turn = (k + r) % len(variants)
+                for v in variants[turn:] + variants[:turn]:
+                    results[v.name][shape_id].append(v.run(shape_id))
+                load.append(os.getloadavg()[0])
+            print(f"round {r + 1}/{args.rounds} done ({time.time() - t0:.0f} s)", file=sys.stderr)
+        for v in variants:
+            v.close()
 
     base = variants[0].name
     mismatched = [i for i in ids if len({x["sha"] for v in variants for x in results[v.name][i]}) != 1]
@@ -149,7 +144,7 @@ def main() -> None:
         "# Sphere-meshes in `prepare`'s batch path, against a baseline in the same run",
         "",
         f"Command: `python benchmarks/bm_spheremesh_speed.py --baseline {args.baseline} --rounds {args.rounds}` "
-        f"(this tree: {head}{' + uncommitted changes' if dirty else ''}; baseline: {rev}).  ",
+        f"({baseline.describe()}).  ",
         f"Machine: {os.uname().machine}, {cores} cores; load average {min(load):.2f}-{max(load):.2f} while it ran.  ",
         f"Meshes: the {len(ids)} PSB meshes of {args.min_faces:,}-{args.max_faces:,} faces; per mesh `process_item` "
         "(read, sphere-mesh with the defaults, 1024 points, write the record), the best of the rounds; "
