@@ -55,7 +55,7 @@ def test_weights_are_small_safetensors_without_pickle_and_ship_with_the_package(
     for name in ("orient/weights.safetensors", "orient/labels.json", "orient/MODEL_CARD.md"):
         assert name in package_data and (ROOT / "src/shapehandles" / name).is_file()
     model, config = load_estimator()
-    assert all(sum(p.numel() for p in m.parameters()) < 100_000 for m in model.members) and config["points"] > 0
+    assert all(sum(w.size + b.size for w, b in m) < 100_000 for m in model.layers) and config["points"] > 0
 
 
 def _write_weights(path: Path, state: dict, config: dict) -> Path:
@@ -66,6 +66,8 @@ def _write_weights(path: Path, state: dict, config: dict) -> Path:
 
 
 def test_ensemble_averages_its_members_probabilities_and_a_single_network_file_still_reads(tmp_path):
+    """The torch ensemble (training) averages its members; the numpy scorer (inference) of its saved
+    weights gives the same probabilities, for a five-member file and a one-network (format 1) file."""
     import torch
 
     from shapehandles.orient.model import UpEnsemble, UpNet
@@ -76,16 +78,34 @@ def test_ensemble_averages_its_members_probabilities_and_a_single_network_file_s
     with torch.no_grad():
         mean = torch.stack([torch.softmax(m(x), -1) for m in ens.members]).mean(0)  # the members one by one
         assert torch.allclose(torch.softmax(ens(x), -1), mean, atol=1e-6)
+        three = _write_weights(tmp_path / "v2.safetensors", ens.state_dict(),
+                               {"format": "shapehandles-orient/2", "widths": [16, 8], "points": 64, "members": 3})
+        np.testing.assert_allclose(load_estimator(three)[0](x.numpy()), mean.numpy(), atol=1e-6)
         one = UpNet((16, 8))
         old = _write_weights(tmp_path / "v1.safetensors", one.state_dict(),
                              {"format": "shapehandles-orient/1", "widths": [16, 8], "points": 64})
         model, config = load_estimator(old)
         assert config["members"] == 1
-        assert torch.allclose(torch.softmax(model(x), -1), torch.softmax(one(x), -1), atol=1e-6)
+        np.testing.assert_allclose(model(x.numpy()), torch.softmax(one(x), -1).numpy(), atol=1e-6)
     bad = _write_weights(tmp_path / "bad.safetensors", one.state_dict(),  # one network's tensors, three promised
                          {"format": "shapehandles-orient/2", "widths": [16, 8], "points": 64, "members": 3})
     with pytest.raises(ShapeHandlesError, match="do not match"):
         load_estimator(bad)
+
+
+def test_the_numpy_scorer_matches_the_torch_ensemble_on_the_shipped_weights():
+    import torch
+    from safetensors.torch import load_file
+
+    from shapehandles.orient.model import UpEnsemble
+
+    scorer, config = load_estimator()
+    ens = UpEnsemble(config["members"], tuple(config["widths"]))
+    ens.load_state_dict(load_file(str(WEIGHTS)))
+    x = torch.from_numpy(np.stack([profiles(normalise_points(generate(c, 9).vertices @ g.T))
+                                   for c in ("chair", "table", "airplane", "animal") for g in axis_rotations()[::5]]))
+    with torch.no_grad():
+        np.testing.assert_allclose(scorer(x.numpy()), torch.softmax(ens(x), -1).numpy(), atol=1e-6)
 
 
 def test_estimator_recovers_the_24_rotations_of_procedural_shapes():

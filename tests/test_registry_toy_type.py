@@ -178,6 +178,22 @@ def test_editor_state_edits_undo_and_save(balls, tmp_path):
     assert saved.type == "ball" and np.array_equal(saved.params, BALLS[::-1]) and saved.meta["edited"]
 
 
+def test_a_parser_of_a_type_with_a_tensor_only_from_raw_runs_in_numpy(balls):
+    """``parse`` runs the network in numpy; a registered type whose ``from_raw`` takes tensors only
+    gets its raw outputs as a tensor there, and the handles match the torch model's."""
+    from shapehandles.models import ModelConfig, build_model
+    from shapehandles.models.numpy_parser import NumpyParser
+
+    config = ModelConfig(kind="parser", handle_type="ball", num_handles=5, latent_dim=32, hidden=16, num_points=64)
+    model = build_model(config, seed=1).eval()
+    x = np.random.default_rng(1).uniform(-1, 1, size=(2, 64, 3)).astype(np.float32)
+    with torch.no_grad():
+        _, params, existence = model(torch.from_numpy(x))
+    p, e = NumpyParser(config, {k: v.numpy() for k, v in model.state_dict().items()})(x)
+    np.testing.assert_allclose(p, params.numpy(), atol=2e-5)
+    np.testing.assert_allclose(e, existence.numpy(), atol=2e-5)
+
+
 def test_a_type_without_the_optional_parts_fails_clearly(balls, tmp_path):
     from shapehandles.data.handle_dataset import HandleDataset
     from shapehandles.editor.state import EditorState

@@ -50,7 +50,7 @@ class HandleType:
     name: str
     num_params: int
     param_names: tuple[str, ...]
-    from_raw: Callable[["torch.Tensor"], "torch.Tensor"]
+    from_raw: Callable[["torch.Tensor"], "torch.Tensor"]  # tanh range -> params; numpy too for torch-free parsing (else given a tensor)
     to_raw: Callable[["torch.Tensor"], "torch.Tensor"]
     distance: TensorFn  # the similarity's distance field (paper Sec. 3.1)
     signed_distance: TensorFn  # to the handle's full volume, negative inside

@@ -18,15 +18,13 @@ import torch
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import Frame, HandleSet
 from shapehandles.devices import pick_device
-from shapehandles.handles import HandleType, get_handle_type
+from shapehandles.inference_numpy import ConfigView, handle_set, parser_input
 from shapehandles.models import ModelConfig, build_model
 from shapehandles.models import checkpoint as ckpt_file
 
-MIN_POINTS = 16
-
 
 @dataclass
-class LoadedModel:
+class LoadedModel(ConfigView):
     """A trained network, its config and the preset it was trained from. ``kind`` is ``parser``,
     ``autoencoder`` or ``vae``."""
 
@@ -35,14 +33,6 @@ class LoadedModel:
     path: Path
     device: torch.device
     preset: str = "custom"
-
-    @property
-    def handle_type(self) -> HandleType:
-        return get_handle_type(self.config.handle_type)
-
-    @property
-    def kind(self) -> str:
-        return self.config.kind
 
     @property
     def latent_dim(self) -> int:
@@ -63,21 +53,7 @@ class LoadedModel:
         """
         if self.kind != "parser":
             raise ShapeHandlesError(f"{self.path}: a {self.kind} checkpoint encodes handle sets, not point clouds")
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise ShapeHandlesError(f"expected points of shape (N, 3), got {pts.shape}")
-        if len(pts) < MIN_POINTS:
-            raise ShapeHandlesError(f"too few points to parse: {len(pts)} (need at least {MIN_POINTS})")
-        if not np.all(np.isfinite(pts)):
-            raise ShapeHandlesError("points contain NaN or infinite coordinates")
-        frame = None
-        if normalize:
-            from shapehandles.data.meshes import normalise
-
-            pts, frame = normalise(pts)
-        rng = np.random.default_rng(seed)
-        n = self.config.num_points
-        pts = pts[rng.choice(len(pts), n, replace=len(pts) < n)]
+        pts, frame = parser_input(points, self.config.num_points, seed, normalize)
         x = torch.as_tensor(pts, dtype=torch.float32, device=self.device)[None]
         with torch.no_grad():
             _, params, existence = self.model(x)
@@ -160,10 +136,8 @@ class LoadedModel:
         return self.decode_handlesets(self.sample_codes(n, seed))
 
     def _handlesets(self, params: torch.Tensor, existence: torch.Tensor) -> list[HandleSet]:
-        p = params.detach().cpu().double().numpy()
-        e = existence.detach().cpu().double().clamp(0, 1).numpy()
-        meta = {"checkpoint": str(self.path), "preset": self.preset}
-        return [HandleSet(self.handle_type.name, p[i], e[i], meta=dict(meta)) for i in range(len(p))]
+        p, e = params.detach().cpu().double().numpy(), existence.detach().cpu().double().numpy()
+        return [handle_set(self.handle_type, p[i], e[i], self.path, self.preset) for i in range(len(p))]
 
 
 def load_checkpoint(path: str | os.PathLike, device: str = "auto") -> LoadedModel:

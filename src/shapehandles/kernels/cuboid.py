@@ -75,7 +75,7 @@ def from_raw(raw: torch.Tensor, min_half: float = 0.01, max_half: float = 1.0) -
     """
     c = raw[..., 0:3]
     l = min_half + (max_half - min_half) * 0.5 * (raw[..., 3:6] + 1.0)
-    return torch.cat([c, l, raw[..., 6:12]], dim=-1)
+    return namespace(raw).cat([c, l, raw[..., 6:12]], dim=-1)
 
 
 def to_raw(params: torch.Tensor, min_half: float = 0.01, max_half: float = 1.0) -> torch.Tensor:

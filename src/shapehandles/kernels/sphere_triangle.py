@@ -159,7 +159,7 @@ def inside_fast(points: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
 def from_raw(raw: torch.Tensor, max_radius: float = 0.5) -> torch.Tensor:
     """Map tanh-range outputs to valid parameters: radii in ``[0, max_radius]``, centres in the cube."""
     r = max_radius * 0.5 * (raw[..., 0:3] + 1.0)
-    return torch.cat([r, raw[..., 3:12]], dim=-1)
+    return namespace(raw).cat([r, raw[..., 3:12]], dim=-1)
 
 
 def to_raw(params: torch.Tensor, max_radius: float = 0.5) -> torch.Tensor:

@@ -97,7 +97,7 @@ def from_raw(
     into ``[min_e, max_e]``, inside the convex range ``(0, 2]``.
     """
     e = min_e + (max_e - min_e) * 0.5 * (raw[..., 12:14] + 1.0)
-    return torch.cat([cuboid.from_raw(raw[..., :12], min_half, max_half), e], dim=-1)
+    return namespace(raw).cat([cuboid.from_raw(raw[..., :12], min_half, max_half), e], dim=-1)
 
 
 def to_raw(

@@ -13,12 +13,14 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.models.config import ModelConfig, legacy_fields
+
+if TYPE_CHECKING:
+    import numpy as np
+    import torch
 
 FORMAT = "shapehandles-checkpoint/2"
 FORMATS = {"shapehandles-checkpoint/1": 1, FORMAT: 2}  # readable formats -> version
@@ -33,14 +35,14 @@ class CheckpointFile:
     version: int
     config: dict[str, Any]
     meta: dict[str, str]
-    tensors: dict[str, torch.Tensor]
+    tensors: dict[str, torch.Tensor] | dict[str, np.ndarray]
 
     @property
     def preset(self) -> str:
         return str(self.config.get("preset", "custom"))
 
     @property
-    def weights(self) -> dict[str, torch.Tensor]:
+    def weights(self) -> dict[str, torch.Tensor] | dict[str, np.ndarray]:
         return {k[len("model/") :]: v for k, v in self.tensors.items() if k.startswith("model/")}
 
     def model_config(self) -> ModelConfig:
@@ -63,15 +65,17 @@ def resolve(path: str | os.PathLike) -> Path:
     return p
 
 
-def read(path: str | os.PathLike) -> CheckpointFile:
-    """Read a checkpoint (or the one in a run folder), with one clear line for any problem."""
+def read(path: str | os.PathLike, framework: str = "pt") -> CheckpointFile:
+    """Read a checkpoint (or the one in a run folder), with one clear line for any problem: all its
+    tensors as torch tensors (``framework="pt"``), or only the model's as numpy arrays (``"numpy"``:
+    inference without importing torch)."""
     from safetensors import safe_open
 
     p = resolve(path)
     try:
-        with safe_open(str(p), framework="pt") as f:
+        with safe_open(str(p), framework=framework) as f:
             meta = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
+            tensors = {k: f.get_tensor(k) for k in f.keys() if framework == "pt" or k.startswith("model/")}
     except Exception as e:  # noqa: BLE001 - safetensors raises several types for damaged files
         raise ShapeHandlesError(f"{p}: not a readable checkpoint (truncated or corrupt: {e})") from None
     version = FORMATS.get(meta.get("format", ""))

@@ -1,7 +1,8 @@
 """The shipped up-axis estimator: which input axis points up, and the rotation that turns it to +Y.
 
-The networks (:class:`shapehandles.orient.model.UpEnsemble`, weights in ``weights.safetensors``
-beside this file, config in its metadata, no pickle) score the profiles (:mod:`shapehandles.orient.features`)
+The networks (trained as :class:`shapehandles.orient.model.UpEnsemble`, run here in numpy by
+:class:`UpScorer`, so ``--up auto`` needs no torch; weights in ``weights.safetensors`` beside this
+file, config in its metadata, no pickle) score the profiles (:mod:`shapehandles.orient.features`)
 of the shape's surface points normalised like a mesh (bounding-box centre at the origin, farthest
 point at distance 1), averaged over 24 slightly tilted copies of the points (:func:`tilt_orbit`).
 Turning the input by one of the 24 axis rotations permutes the six scores exactly as it turns the
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from shapehandles.errors import ShapeHandlesError
-from shapehandles.orient.features import profiles
+from shapehandles.orient.features import SIZE, profiles
 from shapehandles.orient.rotations import up_vectors
 from shapehandles.up_axis import UP_AXES, UP_ROWS
 
@@ -62,20 +63,47 @@ def normalise_points(points: np.ndarray) -> np.ndarray:
     return p / scale
 
 
-@functools.lru_cache(maxsize=2)
-def load_estimator(path: str | Path = WEIGHTS):
-    """The ensemble of a weights file (safetensors, config in its metadata), in eval mode, and its config."""
-    from safetensors import safe_open
+class UpScorer:
+    """The ensemble of a weights file in numpy (inference; no torch import): ``(B, 6, SIZE)``
+    profiles -> ``(B, 6)`` the members' mean probabilities, as :class:`shapehandles.orient.model.UpEnsemble`
+    computes them (its softmax). ``state`` keeps the file's tensors, keyed as that module names them."""
 
-    from shapehandles.orient.model import UpEnsemble
+    def __init__(self, state: dict[str, np.ndarray], members: int, widths: tuple[int, ...]) -> None:
+        if len(state) != 2 * members * (len(widths) + 1):
+            raise ValueError(f"{len(state)} tensors for {members} members")
+        self.state = state
+        self.layers = [[(np.ascontiguousarray(state[f"members.{m}.score.{2 * j}.weight"].T), state[f"members.{m}.score.{2 * j}.bias"])
+                        for j in range(len(widths) + 1)] for m in range(members)]
+        for layers in self.layers:
+            for (wt, b), (i, o) in zip(layers, zip((SIZE, *widths), (*widths, 1))):
+                if wt.shape != (i, o) or b.shape != (o,):
+                    raise ValueError(f"a layer of shape {wt.shape}, want {(i, o)}")
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        probs = []
+        for layers in self.layers:
+            h = np.asarray(x, dtype=np.float32)
+            for j, (wt, b) in enumerate(layers):
+                h = h @ wt + b
+                h = np.maximum(h, np.float32(0.0)) if j < len(layers) - 1 else h
+            logits = h[..., 0]
+            e = np.exp(logits - logits.max(-1, keepdims=True))
+            probs.append(e / e.sum(-1, keepdims=True))
+        return np.mean(probs, axis=0)
+
+
+@functools.lru_cache(maxsize=2)
+def load_estimator(path: str | Path = WEIGHTS) -> tuple[UpScorer, dict]:
+    """The ensemble of a weights file (safetensors, config in its metadata) and its config."""
+    from safetensors import safe_open
 
     p = Path(path)
     if not p.is_file():
         raise ShapeHandlesError(f"orientation weights not found: {p}")
     try:
-        with safe_open(str(p), framework="pt") as f:
+        with safe_open(str(p), framework="numpy") as f:
             meta = f.metadata() or {}
-            state = {k: f.get_tensor(k) for k in f.keys()}
+            state = {k: f.get_tensor(k).astype(np.float32) for k in f.keys()}
         config = json.loads(meta.get("config", "{}"))
     except Exception as e:  # noqa: BLE001 - a corrupt file can fail in safetensors or json
         raise ShapeHandlesError(f"cannot read orientation weights {p} ({type(e).__name__})") from None
@@ -84,11 +112,9 @@ def load_estimator(path: str | Path = WEIGHTS):
     elif config.get("format") != FORMAT:
         raise ShapeHandlesError(f"{p} is not a {FORMAT} weights file")
     try:
-        model = UpEnsemble(int(config["members"]), tuple(config["widths"]))
-        model.load_state_dict(state)
-    except (KeyError, TypeError, ValueError, RuntimeError):
+        return UpScorer(state, int(config["members"]), tuple(config["widths"])), config
+    except (KeyError, TypeError, ValueError):
         raise ShapeHandlesError(f"{p}: its tensors do not match its config") from None
-    return model.eval(), config
 
 
 def tilt_orbit(degrees: float) -> np.ndarray:
@@ -102,16 +128,12 @@ def tilt_orbit(degrees: float) -> np.ndarray:
     return g @ tilt @ g.transpose(0, 2, 1)
 
 
-def up_probabilities(model, points: np.ndarray, tilt_degrees: float = 0.0) -> np.ndarray:
+def up_probabilities(model: UpScorer, points: np.ndarray, tilt_degrees: float = 0.0) -> np.ndarray:
     """``(6,)`` probabilities of each input axis being up; with ``tilt_degrees``, the mean over the
     24 tilted copies of :func:`tilt_orbit` (the training tilted its shapes by up to 15 degrees)."""
-    import torch
-
     p = normalise_points(points)
     copies = [p] if not tilt_degrees else [normalise_points(p @ t.T) for t in tilt_orbit(tilt_degrees)]
-    x = torch.from_numpy(np.stack([profiles(c) for c in copies]))
-    with torch.no_grad():
-        return torch.softmax(model(x), dim=-1).mean(0).double().numpy()
+    return model(np.stack([profiles(c) for c in copies])).mean(0).astype(np.float64)
 
 
 def estimate_up(points: np.ndarray, seed: int = 0, weights: str | Path = WEIGHTS) -> UpEstimate:

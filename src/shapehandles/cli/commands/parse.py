@@ -5,9 +5,10 @@ clouds are read from .npy, .xyz / .txt (whitespace columns) or a .ply without fa
 array has one row per point and at least 3 columns: the first three are x y z, any further
 ones (normals, colours) are ignored, whatever the format. The handles come back in the
 input's coordinates through the file's frame. Without ``--checkpoint`` a shipped model parses
-(``--category`` / ``--handles`` choose it; ``shapehandles models`` lists them). ``--refine`` then
-fits the parsed handles to the input's own points (``shapehandles.apps.refine``; never worse on
-its objective, which the file's ``meta.refine`` reports).
+(``--category`` / ``--handles`` choose it; ``shapehandles models`` lists them). The network runs
+in numpy (:mod:`shapehandles.inference_numpy`), so a plain parse never imports torch; ``--refine``
+then fits the parsed handles to the input's own points with torch (``shapehandles.apps.refine``;
+never worse on its objective, which the file's ``meta.refine`` reports).
 """
 
 from __future__ import annotations
@@ -54,12 +55,12 @@ def main(
     output_file(out, (".json",), inputs=(source, checkpoint))
     if steps is not None and (steps < 1 or not refine):
         raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
-    with ahead(read_points, source, num_samples, seed) as pending:  # read and sampled while torch loads
+    with ahead(read_points, source, num_samples, seed) as pending:  # read and sampled while the model loads
         model, name = _model(checkpoint, category, handles)
         points = pending.result()
     from shapehandles.apps.parse import parse_surface
     from shapehandles.handle_file import save_handles
-    from shapehandles.inference import MIN_POINTS
+    from shapehandles.inference_numpy import MIN_POINTS
 
     if len(points) < MIN_POINTS:
         raise ShapeHandlesError(f"{source}: too few points to parse ({len(points)}, need at least {MIN_POINTS})")
@@ -85,13 +86,13 @@ def main(
 def _model(checkpoint: Path | None, category: str | None, handles: str | None):
     """The parser to use and its shipped name ('' for a checkpoint), or one clear line."""
     from shapehandles.errors import ShapeHandlesError
-    from shapehandles.inference import load_checkpoint
+    from shapehandles.inference_numpy import load_parser
     from shapehandles.pretrained import HANDLES, describe, select, shipped
 
     if checkpoint is not None and category is not None:
         raise ShapeHandlesError(f"give --checkpoint or --category, not both (shipped models: {describe(shipped())})")
     chosen = select(category, handles) if checkpoint is None else None
-    model = load_checkpoint(checkpoint if chosen is None else chosen.weights)
+    model = load_parser(checkpoint if chosen is None else chosen.weights)
     if chosen is not None:
         c, card = model.config, chosen.card
         if (c.kind, c.handle_type, c.num_handles, c.num_points) != (
