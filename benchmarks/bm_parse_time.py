@@ -5,8 +5,9 @@ start-up included (5 s with ``--refine``). Each row is a real mesh of the kind t
 trained on, parsed as a user would (``--up auto``); each run is a fresh process, as from a shell.
 The baseline (``--baseline REV``, a git worktree) and this tree take turns row by row, in a
 rotating order, so that a machine whose speed drifts slows them alike; the handle files of the
-two must be equal (apart from the checkpoint's path), which is checked. ``--refine`` runs of this
-tree follow. ``import torch`` alone is timed too: most of what is left.
+two must be equal (apart from the checkpoint's path, and float32 rounding: :data:`TOLERANCE`), which is
+checked. ``--refine`` runs of this tree follow. ``import torch`` alone is timed too: what a plain
+parse no longer pays (the network runs in numpy).
 
     python benchmarks/bm_parse_time.py --baseline REV [--rounds 3] [--out FILE]
 """
@@ -23,6 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from baseline_tree import REPO, baseline_tree
 
 # (mesh under the data root, --category, --handles): one per shipped model
@@ -34,6 +36,7 @@ ROWS = (
     ("infomr/RectangleTable/D00187.obj", "table", "sphere_mesh"),
     ("tosca/cat0.off", "animal", "sphere_mesh"),
 )
+TOLERANCE = 1e-5
 
 
 def timed(cmd: list[str], src: Path) -> float:
@@ -52,11 +55,17 @@ def parse_cmd(mesh: Path, category: str, handles: str, out: Path, refine: bool =
             "--handles", handles, "--up", "auto", "-o", str(out)] + (["--refine"] if refine else [])
 
 
-def handles_of(path: Path) -> dict:
-    """A handle file without its checkpoint path (it names the tree that wrote it)."""
-    d = json.loads(path.read_text())
-    d.get("meta", {}).pop("checkpoint", None)
-    return d
+def difference(a: Path, b: Path) -> float:
+    """The largest difference of two handle files' parameters and existence (inf when anything else
+    differs but the checkpoint path, which names the tree that wrote it): numpy and torch forward
+    passes round float32 differently, by about 1e-6."""
+    da, db = (json.loads(p.read_text()) for p in (a, b))
+    for d in (da, db):
+        d.get("meta", {}).pop("checkpoint", None)
+    arrays = [(np.asarray(da.pop(k), float), np.asarray(db.pop(k), float)) for k in ("params", "existence")]
+    if da != db or any(x.shape != y.shape for x, y in arrays):
+        return float("inf")
+    return max(float(np.abs(x - y).max(initial=0.0)) for x, y in arrays)
 
 
 def main() -> None:
@@ -79,13 +88,14 @@ def main() -> None:
         srcs = {variants[0]: baseline.tree / "src", variants[1]: REPO / "src"}
         outs = {v: Path(tmp) / f"{k}.json" for k, v in enumerate(variants)}
         timed(parse_cmd(root / ROWS[0][0], *ROWS[0][1:], outs[variants[1]]), srcs[variants[1]])  # warm the file cache
-        mismatched = set()
+        mismatched, worst = set(), 0.0
         for rnd in range(args.rounds):
             for r, (mesh, cat, handles) in enumerate(ROWS):
                 order = variants if (r + rnd) % 2 == 0 else variants[::-1]
                 for v in order:
                     walls[v, r].append(timed(parse_cmd(root / mesh, cat, handles, outs[v]), srcs[v]))
-                if handles_of(outs[variants[0]]) != handles_of(outs[variants[1]]):
+                worst = max(worst, difference(outs[variants[0]], outs[variants[1]]))
+                if worst > TOLERANCE:
                     mismatched.add(r)
                 torch_import.append(timed([sys.executable, "-c", "import torch"], srcs[variants[1]]))
                 load.append(os.getloadavg()[0])
@@ -108,7 +118,8 @@ def main() -> None:
         "Each cell: the median wall time of fresh `shapehandles parse MESH --category C --handles H --up auto -o OUT.json` "
         f"processes ({args.rounds} rounds, the variants in turn); `--refine`: this tree, the best of "
         f"{max(1, args.rounds - 1)}. The issue's budget: 2 s, 5 s with `--refine`.  ",
-        f"Handle files equal across the variants: {'yes' if not mismatched else 'NO: ' + ', '.join(ROWS[r][0] for r in sorted(mismatched))}.",
+        f"Handle files equal across the variants (parameters and existence within {TOLERANCE:g}): "
+        f"{'yes' if not mismatched else 'NO: ' + ', '.join(ROWS[r][0] for r in sorted(mismatched))}; largest difference {worst:.1e}.",
         "",
         f"| mesh | model | {variants[0]} | this tree | ratio | this tree, `--refine` |",
         "|---|---|---:|---:|---:|---:|",

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 import torch
@@ -75,23 +72,3 @@ def test_weights_that_do_not_fit_the_config_are_refused():
     with pytest.raises(ShapeHandlesError, match="only a parser"):
         NumpyParser(ModelConfig(**{**config.__dict__, "kind": "autoencoder"}), state)
 
-
-def test_a_plain_parse_with_up_auto_never_imports_torch(tmp_path):
-    """The point of the numpy path: the CLI's plain parse, orientation estimate included, runs
-    without torch's start-up."""
-    s = generate("chair", 2)
-    mesh = tmp_path / "chair.obj"
-    lines = [f"v {x} {z} {y}" for x, y, z in s.vertices.tolist()] + [f"f {a + 1} {c + 1} {b + 1}" for a, b, c in s.faces.tolist()]
-    mesh.write_text("\n".join(lines) + "\n")
-    out = tmp_path / "chair.json"
-    code = (
-        "import sys\n"
-        "from shapehandles.cli.main import main\n"
-        f"sys.argv = ['shapehandles', 'parse', {str(mesh)!r}, '-o', {str(out)!r}, '--category', 'chair',"
-        " '--handles', 'cuboid', '--up', 'auto']\n"
-        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-        "print('torch imported' if 'torch' in sys.modules else 'no torch')\n"
-    )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == "no torch" and out.is_file()

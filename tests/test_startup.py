@@ -1,4 +1,5 @@
-"""Start-up: ``info``, ``export``, ``--help`` and every ``COMMAND --help`` never import torch (issue #13).
+"""Start-up: ``info``, ``export``, ``orient``, a plain ``parse``, ``--help`` and every ``COMMAND --help``
+never import torch (issues #13, #17).
 
 Each command runs in a fresh interpreter, which then reports whether ``torch`` was imported: the
 hard test. Wall times depend on the machine's load, so they are only printed (``pytest -s``).
@@ -75,3 +76,21 @@ def test_info_and_export_do_not_import_torch(tmp_path, kind):
         print(f"{argv[0]} {kind}: {wall:.2f} s")
         assert result == {"code": 0, "torch": False}, argv
     assert (tmp_path / "x.glb").stat().st_size > 0
+
+
+@pytest.mark.parametrize("handles", ["cuboid", "sphere_mesh"])
+def test_a_plain_parse_and_orient_do_not_import_torch(tmp_path, handles):
+    """The parser and the up-axis estimator run in numpy, so ``parse --up auto`` (a shipped model)
+    and ``orient`` skip torch's start-up, most of a parse's wall time."""
+    from shapehandles.data.procedural import generate
+
+    s = generate("chair", 2)
+    mesh = tmp_path / "chair.obj"
+    z_up = s.vertices @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]).T  # +Y -> +Z, a proper rotation
+    mesh.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in z_up) + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in s.faces))
+    for argv in (["parse", mesh, "-o", tmp_path / "c.json", "--category", "chair", "--handles", handles, "--up", "auto"],
+                 ["orient", mesh]):
+        result, wall = _probe(*argv)
+        print(f"{argv[0]} {handles}: {wall:.2f} s")
+        assert result == {"code": 0, "torch": False}, argv
+    assert json.loads((tmp_path / "c.json").read_text())["meta"]["model"] == f"chair-{handles.replace('_', '')}"

@@ -55,8 +55,13 @@ def main(
     output_file(out, (".json",), inputs=(source, checkpoint))
     if steps is not None and (steps < 1 or not refine):
         raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
+    settings = None
     with ahead(read_points, source, num_samples, seed) as pending:  # read and sampled while the model loads
         model, name = _model(checkpoint, category, handles)
+        if refine:  # the refinement's module imports torch: it loads while the mesh is read, too
+            from shapehandles.apps.refine import RefineSettings
+
+            settings = RefineSettings(seed=seed) if steps is None else RefineSettings(steps=steps, seed=seed)
         points = pending.result()
     from shapehandles.apps.parse import parse_surface
     from shapehandles.handle_file import save_handles
@@ -64,11 +69,6 @@ def main(
 
     if len(points) < MIN_POINTS:
         raise ShapeHandlesError(f"{source}: too few points to parse ({len(points)}, need at least {MIN_POINTS})")
-    settings = None
-    if refine:
-        from shapehandles.apps.refine import RefineSettings
-
-        settings = RefineSettings(seed=seed) if steps is None else RefineSettings(steps=steps, seed=seed)
     parsed = parse_surface(model, points, up, seed=seed, refine=settings)  # the model sees +Y up
     hs, note = parsed.handles, ""
     if parsed.refined is not None:
