@@ -3,7 +3,8 @@
 Data: the training split (:func:`shapehandles.orient.dataset.split`, seed 0, 30% held out per
 source folder) of the labelled real meshes in ``../shared/data`` (COSEG chairs, TOSCA, PSB and
 INFOMR with ``orient/labels.json``) plus seeded procedural chairs, tables, airplanes and animals
-(Y-up). Each real source folder and each procedural category weighs the same in a batch. Every
+(Y-up), and animals running, leaping, sprawling or sitting (``procedural.posed_animal``). Each
+real source folder, each procedural category and the posed animals weigh the same in a batch. Every
 sample is 2048 of a shape's 4096 canonical surface points, scaled per axis by 0.85-1.15, mirrored
 across x with probability 1/2, tilted by up to 15 degrees about a random axis, turned by one of
 the 24 axis rotations (its label: where +Y went), renormalised and jittered by 0.005; the network
@@ -29,7 +30,7 @@ import torch
 from shapehandles import atomic
 from shapehandles.data.meshes import sample_surface
 from shapehandles.data.paths import data_root
-from shapehandles.data.procedural import CATEGORIES, generate
+from shapehandles.data.procedural import CATEGORIES, generate, posed_animal
 from shapehandles.orient.dataset import canonical_points, labelled_meshes, split
 from shapehandles.orient.estimator import FORMAT, WEIGHTS, load_estimator, normalise_points
 from shapehandles.orient.features import profiles
@@ -40,15 +41,17 @@ POOL_POINTS = 4096
 WIDTHS = (128, 64)
 SEEDS = (0, 1, 2, 3, 4)  # the shipped ensemble's members
 TILT_ORBIT_DEGREES = 10.0  # at inference, the mean over 24 copies tilted this much (estimator.tilt_orbit)
+POSED = 60  # procedural animals running, leaping, sprawling or sitting
 
 
-def pools(cache: Path, procedural: int) -> list[np.ndarray]:
-    """One ``(shapes, 4096, 3)`` array of canonical points per source folder / procedural category."""
+def pools(cache: Path, procedural: int, posed: int = 0) -> list[np.ndarray]:
+    """One ``(shapes, 4096, 3)`` array of canonical points per source folder / procedural category,
+    and one of ``posed`` procedural animals running, leaping, sprawling or sitting (:func:`posed_animal`)."""
     train, _ = split(labelled_meshes(data_root()))
     out = [np.stack([canonical_points(m, POOL_POINTS, cache) for m in train if m.folder == f])
            for f in sorted({m.folder for m in train})]
-    for c in CATEGORIES:
-        shapes = [generate(c, 10_000 + s) for s in range(procedural)]
+    kinds = [[generate(c, 10_000 + s) for s in range(procedural)] for c in CATEGORIES]
+    for shapes in kinds + ([[posed_animal(20_000 + s) for s in range(posed)]] if posed else []):
         out.append(np.stack([normalise_points(sample_surface(s.vertices, s.faces, POOL_POINTS, seed=s_i))
                              for s_i, s in enumerate(shapes)]).astype(np.float32))
     return out
@@ -112,8 +115,11 @@ def combine(paths: list[Path], out: Path) -> None:
     """One ensemble of the members of several weights files (members trained in parallel processes)."""
     members, seeds, config = [], [], {}
     for p in paths:
-        model, config = load_estimator(p)
-        members += list(model.members)
+        scorer, config = load_estimator(p)
+        for m in range(int(config["members"])):
+            net, prefix = UpNet(tuple(config["widths"])), f"members.{m}."
+            net.load_state_dict({k[len(prefix):]: torch.from_numpy(v) for k, v in scorer.state.items() if k.startswith(prefix)})
+            members.append(net)
         seeds += list(config.get("seeds", [config.get("seed")]))
     save(members, {k: v for k, v in config.items() if k not in ("seed", "seeds")}
          | {"seeds": seeds, "tilt_orbit_degrees": TILT_ORBIT_DEGREES}, out)
@@ -125,6 +131,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--points", type=int, default=2048)
     ap.add_argument("--procedural", type=int, default=60, help="procedural shapes per category")
+    ap.add_argument("--posed", type=int, default=POSED, help="posed procedural animals (one pool; 0: none)")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/orient_points"))
     ap.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="one ensemble member per seed")
     ap.add_argument("--combine", type=Path, nargs="+", help="instead of training, bundle these weights files' members")
@@ -134,11 +141,11 @@ def main() -> None:
         combine(args.combine, args.out)
         return
     t0 = time.time()
-    data = pools(args.cache, args.procedural)
+    data = pools(args.cache, args.procedural, args.posed)
     print(f"{sum(len(p) for p in data)} training shapes in {len(data)} pools ({time.time() - t0:.0f} s)", flush=True)
     members = [train_member(data, seed, args) for seed in args.seeds]
     config = {"widths": list(WIDTHS), "points": args.points, "steps": args.steps, "batch": args.batch,
-              "procedural": args.procedural, "seeds": list(args.seeds), "tilt_orbit_degrees": TILT_ORBIT_DEGREES}
+              "procedural": args.procedural, "posed": args.posed, "seeds": list(args.seeds), "tilt_orbit_degrees": TILT_ORBIT_DEGREES}
     save(members, config, args.out)
     print(f"{time.time() - t0:.0f} s in all")
 

@@ -13,7 +13,7 @@ import trimesh
 from conftest import data_root
 from shapehandles.data.cuboids import fit_part_cuboids
 from shapehandles.data.points import union_surface_points
-from shapehandles.data.procedural import CATEGORIES, generate
+from shapehandles.data.procedural import CATEGORIES, generate, posed_animal
 from shapehandles.data.sources import folder, grass, load_shape, partnet, procedural, psb, shapenet
 from shapehandles.data.sources.base import seeded_split
 from shapehandles.errors import ShapeHandlesError
@@ -246,6 +246,21 @@ def test_procedural_is_deterministic_per_seed_and_varied(category):
     # structure varies, not only proportions
     structures = {tuple(sorted(generate(category, s).part_names)) for s in range(40)}
     assert len(structures) >= 5
+
+
+def test_posed_animals_are_seeded_and_their_standing_twins_unchanged():
+    """A posed animal is its seed's standing animal with legs turned and the body pitched: the same
+    parts, the torso moved rigidly, a different stance; the standing generator is untouched by the pose."""
+    a, b = posed_animal(7), posed_animal(7)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    standing = generate("animal", 7)
+    assert a.part_names == standing.part_names and np.array_equal(a.faces, standing.faces)
+    assert not np.allclose(a.vertices, standing.vertices)
+    torso = np.unique(a.faces[a.labels == a.part_names.index("torso")])[::7]
+    distances = lambda v: np.linalg.norm(v[torso, None] - v[None, torso], axis=-1)
+    np.testing.assert_allclose(distances(a.vertices), distances(standing.vertices), atol=1e-9)  # moved rigidly
+    heights = [np.ptp(posed_animal(s).vertices[:, 1]) / np.ptp(generate("animal", s).vertices[:, 1]) for s in range(20)]
+    assert np.std(heights) > 0.05  # poses vary: some crouch or sprawl, some rear up
 
 
 def test_procedural_structures_cover_the_advertised_variety():

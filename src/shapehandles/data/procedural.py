@@ -284,17 +284,44 @@ def airplane(rng: np.random.Generator) -> ProceduralShape:
     return b.build("airplane")
 
 
-def animal(rng: np.random.Generator) -> ProceduralShape:
+def _gait(rng: np.random.Generator, front: bool, side: int, sprawl: float) -> np.ndarray:
+    """A leg's turn about its top: swung forward (front legs) or back (hind legs) as in a gallop or
+    a leap, and splayed sideways by ``sprawl`` radians (a lizard-like stance)."""
+    swing = rng.uniform(-0.3, 1.3) * (-1.0 if front else 1.0)
+    return _rot_z(side * sprawl) @ _rot_x(swing)
+
+
+def _sitting(rng: np.random.Generator, y: float, bl: float, br: float, leg_r: float):
+    """The map of a standing animal's body onto a sitting one: raised by 29-63 degrees about its
+    hips, which are lowered onto the ground."""
+    turn, hip = _rot_x(-rng.uniform(0.5, 1.1)), np.array([0.0, y, -bl / 2])
+    seat = np.array([0.0, br + leg_r, -bl / 2])
+    return lambda p: (np.asarray(p) - hip) @ turn.T + seat
+
+
+def animal(rng: np.random.Generator, pose: np.random.Generator | None = None) -> ProceduralShape:
+    """A four-legged animal standing; with ``pose``, running or leaping (legs swung, the body
+    pitched by up to 35 degrees), sprawling (legs splayed) or sitting (body raised on straight
+    front legs, hind legs folded on the ground), as real animals are posed. The pose draws from its
+    own generator, so a seed's standing animal is the same either way."""
     b = _Builder()
+    kind = None if pose is None else str(pose.choice(("run", "sprawl", "sit"), p=(0.55, 0.2, 0.25)))
+    sprawl = pose.uniform(0.5, 1.4) if kind == "sprawl" else 0.0
     bl, br = rng.uniform(0.6, 1.3), rng.uniform(0.12, 0.28)
     leg_len, leg_r = rng.uniform(0.3, 0.9), rng.uniform(0.03, 0.07)
     y = leg_len + br * 0.5
+    sit = _sitting(pose, y, bl, br, leg_r) if kind == "sit" else None
     b.capsule("torso", (0, y, -bl / 2), (0, y, bl / 2), br)
     for sz in (-1, 1):
         for sx in (-1, 1):
             top = np.array([sx * br * 0.55, y - br * 0.3, sz * bl * 0.45])
             foot = top + np.array([sx * rng.uniform(0.0, 0.05), 0.0, sz * rng.uniform(-0.05, 0.1)])
             foot[1] = leg_r
+            if sit is not None:  # front legs straight down, hind legs forward along the ground
+                top = sit(top)
+                foot = np.array([top[0], leg_r, top[2] + (0.05 if sz > 0 else 0.8 * leg_len)])
+            elif kind is not None:
+                foot = top + _gait(pose, sz > 0, sx, sprawl) @ (foot - top)
             b.capsule("leg", foot, top, leg_r)
     neck_len, neck_angle = rng.uniform(0.15, 0.9), rng.uniform(0.3, 1.3)  # from horizontal
     nr = rng.uniform(0.5, 0.8) * br * 0.6
@@ -319,7 +346,15 @@ def animal(rng: np.random.Generator) -> ProceduralShape:
         tl, ta = rng.uniform(0.1, 0.7), rng.uniform(-0.9, 0.6)
         t0 = np.array([0.0, y + br * 0.2, -bl / 2 - br * 0.7])
         b.capsule("tail", t0, t0 + tl * np.array([0.0, np.sin(ta), -np.cos(ta)]), rng.uniform(0.015, 0.05))
-    return b.build("animal")
+    shape = b.build("animal")
+    if sit is not None:  # the legs were placed sitting already
+        legs = [k for k, n in enumerate(shape.part_names) if n == "leg"]
+        body = np.setdiff1d(np.arange(len(shape.vertices)), shape.faces[np.isin(shape.labels, legs)])
+        shape.vertices[body] = sit(shape.vertices[body])
+    elif kind is not None:  # rearing up or diving, about the middle of the torso
+        centre = np.array([0.0, y, 0.0])
+        shape.vertices = (shape.vertices - centre) @ _rot_x(pose.uniform(-0.6, 0.6)).T + centre
+    return shape
 
 
 _GENERATORS = {"chair": chair, "table": table, "airplane": airplane, "animal": animal}
@@ -330,3 +365,8 @@ def generate(category: str, seed: int) -> ProceduralShape:
     if category not in _GENERATORS:
         raise ShapeHandlesError(f"unknown procedural category {category!r}; known: {', '.join(CATEGORIES)}")
     return _GENERATORS[category](np.random.default_rng(seed))
+
+
+def posed_animal(seed: int) -> ProceduralShape:
+    """The animal of ``seed`` in a seeded running, leaping, sprawling or sitting pose (:func:`animal`)."""
+    return animal(np.random.default_rng(seed), np.random.default_rng([seed, 1]))
