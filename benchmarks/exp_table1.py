@@ -6,7 +6,8 @@ on) in one or more prepared datasets whose records name their mesh (``meta.sourc
 coseg`` / ``psb`` / ``folder``), the mesh is parsed as ``shapehandles parse --up U`` does (10,000
 surface samples, seed 0; ``--up record``, the default, turns it as its record was prepared, so the
 parser sees the supervision's orientation; ``--up auto`` is what a user without that knowledge
-gets), then refined as ``parse --refine`` does, and the parses and the dataset's own handle sets (the supervision) are scored against the
+gets; ``--front auto`` also turns each upright mesh's estimated front to the model's, as ``parse
+--front auto`` does), then refined as ``parse --refine`` does, and the parses and the dataset's own handle sets (the supervision) are scored against the
 meshes by ``shapehandles evaluate`` (protocol v1: IoU, Chamfer-L1, F-score@0.02). The model is a
 shipped one (``--model NAME``) or a checkpoint (``--checkpoint RUN``). Appends one section per run
 to ``benchmarks/results/table1.md`` (a rerun of the same model and data replaces its section).
@@ -73,7 +74,7 @@ def turned(points: np.ndarray, record: Path, up: str) -> np.ndarray:
     return load_handles(record).frame.rotation.T if up == "record" else up_rotation(up, points)
 
 
-def parse_all(model, shapes, work: Path, steps: int, up: str) -> dict[str, float]:
+def parse_all(model, shapes, work: Path, steps: int, up: str, front: str | None = None) -> dict[str, float]:
     """Write the plain and the refined parse of every mesh; seconds per shape of each step."""
     from shapehandles.apps.parse import parse_surface
     from shapehandles.apps.refine import RefineSettings
@@ -84,7 +85,7 @@ def parse_all(model, shapes, work: Path, steps: int, up: str) -> dict[str, float
         points = read_points(mesh, num_samples=10_000, seed=0)
         q = turned(points, record, up)
         t_read = time.perf_counter() - t0
-        parsed = parse_surface(model, points, q, seed=0, refine=RefineSettings(steps=steps, seed=0))
+        parsed = parse_surface(model, points, q, seed=0, refine=RefineSettings(steps=steps, seed=0), front=front)
         t_parse, t_refine = t_parse + t_read + parsed.seconds["parse"], t_refine + parsed.seconds["refine"]
         for name, h in (("parse", parsed.handles), ("refine", parsed.refined)):
             save_handles(h, work / name / f"{stem}.json")
@@ -115,6 +116,8 @@ def main() -> None:
                     help="the held-out split (heldout: val + test); 'all' for a dataset the model never saw")
     ap.add_argument("--up", default="record", choices=("record", *UP_CHOICES),
                     help="how each mesh is turned before parsing: as its record was prepared, or parse's --up")
+    ap.add_argument("--front", default="keep", choices=("keep", "auto"),
+                    help="auto: turn each upright mesh's estimated front to the model's (parse --front auto)")
     ap.add_argument("--steps", type=int, default=None, help="refine steps (default: parse --refine's)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/table1"))
     args = ap.parse_args()
@@ -123,9 +126,9 @@ def main() -> None:
 
     if args.model:
         chosen = {m.name: m for m in shipped()}[args.model]
-        model, label = load_checkpoint(chosen.weights, device="cpu"), f"shipped `{args.model}`"
+        model, label, facing = load_checkpoint(chosen.weights, device="cpu"), f"shipped `{args.model}`", chosen.front
     else:
-        model, label = load_checkpoint(args.checkpoint, device="cpu"), f"checkpoint `{args.checkpoint}`"
+        model, label, facing = load_checkpoint(args.checkpoint, device="cpu"), f"checkpoint `{args.checkpoint}`", "z"
     steps = RefineSettings().steps if args.steps is None else args.steps
     shapes = pooled(args.data, args.split)
     work = args.work
@@ -135,7 +138,7 @@ def main() -> None:
     for stem, f, mesh in shapes:
         (work / "gt" / f"{stem}{mesh.suffix}").symlink_to(mesh)
         shutil.copyfile(f, work / "supervision" / f"{stem}.json")
-    seconds = parse_all(model, shapes, work, steps, args.up)
+    seconds = parse_all(model, shapes, work, steps, args.up, facing if args.front == "auto" else None)
     scores = {name: evaluate(work / name, work / "gt") for name in ("parse", "refine", "supervision")}
     category = "/".join(sorted({str(load_handles(f).meta.get("category", "?")) for _, f, _ in shapes}))
     write_section(label, args, category, model.handle_type.name, steps, scores, seconds, len(shapes))
@@ -144,9 +147,9 @@ def main() -> None:
 def write_section(label, args, category, handle_type, steps, scores, seconds, n) -> None:
     sup = scores["supervision"]["iou"]
     names = " + ".join(f"`{d.name}`" for d in args.data)
-    turn = "" if args.up == "record" else f", parsed with --up {args.up}"
+    turn = ("" if args.up == "record" else f", parsed with --up {args.up}") + ("" if args.front == "keep" else " --front auto")
     head = f"## {category}, {handle_type}: {label} on {names} ({args.split}, {n} meshes{turn})"
-    flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"))
+    flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"), ("front", "keep"))
                     if getattr(args, k) != default)
     lines = [head, "",
              f"`.venv/bin/python benchmarks/exp_table1.py --data {' '.join(map(str, args.data))} "

@@ -33,7 +33,7 @@ from shapehandles.data.paths import data_root
 from shapehandles.data.procedural import CATEGORIES, generate, posed_animal
 from shapehandles.orient.dataset import canonical_points, labelled_meshes, split
 from shapehandles.orient.estimator import FORMAT, WEIGHTS, load_estimator, normalise_points
-from shapehandles.orient.features import profiles
+from shapehandles.orient.features import SIZE, profiles
 from shapehandles.orient.model import UpNet
 from shapehandles.orient.rotations import axis_angle, axis_index, axis_rotations
 
@@ -78,16 +78,17 @@ def batch(pools: list[np.ndarray], rng: np.random.Generator, size: int, points: 
     return torch.from_numpy(np.stack(xs).astype(np.float32)), torch.tensor(ys)
 
 
-def train_member(data: list[np.ndarray], seed: int, args: argparse.Namespace) -> UpNet:
-    """One MLP trained from ``seed`` (its weights and its augmented batches)."""
+def train_member(data: list[np.ndarray], seed: int, args: argparse.Namespace, make_batch=None, size: int = SIZE) -> UpNet:
+    """One MLP on ``size`` features trained from ``seed`` (its weights and its augmented batches);
+    ``make_batch`` (default :func:`batch`) draws the features and labels (``train_front.py`` its own)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    model = UpNet(WIDTHS)
+    model = UpNet(WIDTHS, size)
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=args.steps)
     t1, correct, seen = time.time(), 0, 0
     for step in range(1, args.steps + 1):
-        x, y = batch(data, rng, args.batch, args.points)
+        x, y = (make_batch or batch)(data, rng, args.batch, args.points)
         logits = model(x)
         loss = torch.nn.functional.cross_entropy(logits, y)
         opt.zero_grad()
@@ -102,12 +103,12 @@ def train_member(data: list[np.ndarray], seed: int, args: argparse.Namespace) ->
     return model
 
 
-def save(members: list[UpNet], config: dict, out: Path) -> None:
-    """The ensemble as safetensors, its config as JSON metadata."""
+def save(members: list[UpNet], config: dict, out: Path, fmt: str = FORMAT) -> None:
+    """The ensemble as safetensors, its config (and ``fmt``) as JSON metadata."""
     from safetensors.torch import save as to_bytes
 
     state = {f"members.{i}.{k}": v.detach().contiguous() for i, m in enumerate(members) for k, v in m.state_dict().items()}
-    atomic.write_bytes(out, to_bytes(state, metadata={"config": json.dumps({**config, "format": FORMAT, "members": len(members)})}))
+    atomic.write_bytes(out, to_bytes(state, metadata={"config": json.dumps({**config, "format": fmt, "members": len(members)})}))
     print(f"wrote {out} ({out.stat().st_size} bytes): {len(members)} members, seeds {config['seeds']}")
 
 

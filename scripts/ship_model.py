@@ -21,6 +21,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--card-notes", type=Path, help="Markdown appended to the model card")
     parser.add_argument("--dtype", default="fp16", choices=("fp16", "fp32"), help="how the weights are stored")
     parser.add_argument("--overwrite", action="store_true", help="replace a shipped model of the same name")
+    parser.add_argument("--front", default="z", choices=("z", "x", "-z", "-x"),
+                        help="the way its upright training shapes faced (COSEG chairs: x); parse --front auto turns inputs so")
     args = parser.parse_args(argv)
 
     from shapehandles.errors import ShapeHandlesError
@@ -28,7 +30,7 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         notes = args.card_notes.read_text(encoding="utf-8") if args.card_notes else ""
-        model = ship(args.source, args.name, args.category, notes, args.dtype, overwrite=args.overwrite)
+        model = ship(args.source, args.name, args.category, notes, args.dtype, overwrite=args.overwrite, front=args.front)
     except (ShapeHandlesError, OSError) as e:
         print(f"ship_model: error: {' '.join(str(e).split())}", file=sys.stderr)
         raise SystemExit(2) from None

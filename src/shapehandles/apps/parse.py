@@ -22,17 +22,25 @@ class Parsed:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
-def parse_surface(model, points: np.ndarray, up: str | np.ndarray = "y", *, seed: int = 0, refine=None) -> Parsed:
+def parse_surface(model, points: np.ndarray, up: str | np.ndarray = "y", *, seed: int = 0, refine=None,
+                  front: str | None = None) -> Parsed:
     """Parse ``points (P, 3)`` (the input's coordinates) with a loaded parser ``model``.
 
     ``up`` is an ``--up`` value (an axis or ``auto``) or the proper 3x3 rotation ``Q`` taking the
-    input to +Y up; ``refine`` is a :class:`~shapehandles.apps.refine.RefineSettings` (None: no
-    refinement). The refined set's ``meta.refine`` holds the refinement's summary.
+    input to +Y up; ``front`` (a name of :data:`shapehandles.orient.front.FRONT_NAMES`, or None to
+    keep the input's) is the way the model's training shapes faced: the upright input is turned
+    about +Y so that its estimated front faces it. ``refine`` is a
+    :class:`~shapehandles.apps.refine.RefineSettings` (None: no refinement). The refined set's
+    ``meta.refine`` holds the refinement's summary.
     """
     from shapehandles.data.meshes import normalise, up_rotation
 
     t0 = time.perf_counter()
     q = np.asarray(up, dtype=np.float64) if not isinstance(up, str) else up_rotation(up, points)
+    if front is not None:
+        from shapehandles.orient.front import FRONT_NAMES, estimate_front, yaw
+
+        q = yaw(FRONT_NAMES.index(front)) @ estimate_front(points @ q.T, seed=seed).turn @ q
     turned = points if np.array_equal(q, np.eye(3)) else points @ q.T
     canonical, frame = normalise(turned)
     parsed = Parsed(model.parse_points(canonical, seed=seed, normalize=False))

@@ -64,18 +64,18 @@ def normalise_points(points: np.ndarray) -> np.ndarray:
 
 
 class UpScorer:
-    """The ensemble of a weights file in numpy (inference; no torch import): ``(B, 6, SIZE)``
-    profiles -> ``(B, 6)`` the members' mean probabilities, as :class:`shapehandles.orient.model.UpEnsemble`
+    """The ensemble of a weights file in numpy (inference; no torch import): ``(B, K, size)``
+    profiles -> ``(B, K)`` the members' mean probabilities, as :class:`shapehandles.orient.model.UpEnsemble`
     computes them (its softmax). ``state`` keeps the file's tensors, keyed as that module names them."""
 
-    def __init__(self, state: dict[str, np.ndarray], members: int, widths: tuple[int, ...]) -> None:
+    def __init__(self, state: dict[str, np.ndarray], members: int, widths: tuple[int, ...], size: int = SIZE) -> None:
         if len(state) != 2 * members * (len(widths) + 1):
             raise ValueError(f"{len(state)} tensors for {members} members")
         self.state = state
         self.layers = [[(np.ascontiguousarray(state[f"members.{m}.score.{2 * j}.weight"].T), state[f"members.{m}.score.{2 * j}.bias"])
                         for j in range(len(widths) + 1)] for m in range(members)]
         for layers in self.layers:
-            for (wt, b), (i, o) in zip(layers, zip((SIZE, *widths), (*widths, 1))):
+            for (wt, b), (i, o) in zip(layers, zip((size, *widths), (*widths, 1))):
                 if wt.shape != (i, o) or b.shape != (o,):
                     raise ValueError(f"a layer of shape {wt.shape}, want {(i, o)}")
 
@@ -92,21 +92,27 @@ class UpScorer:
         return np.mean(probs, axis=0)
 
 
-@functools.lru_cache(maxsize=2)
-def load_estimator(path: str | Path = WEIGHTS) -> tuple[UpScorer, dict]:
-    """The ensemble of a weights file (safetensors, config in its metadata) and its config."""
+def read_weights(path: str | Path, what: str = "orientation") -> tuple[dict[str, np.ndarray], dict]:
+    """A weights file's float32 tensors and the config in its metadata, or one clear line."""
     from safetensors import safe_open
 
     p = Path(path)
     if not p.is_file():
-        raise ShapeHandlesError(f"orientation weights not found: {p}")
+        raise ShapeHandlesError(f"{what} weights not found: {p}")
     try:
         with safe_open(str(p), framework="numpy") as f:
             meta = f.metadata() or {}
             state = {k: f.get_tensor(k).astype(np.float32) for k in f.keys()}
-        config = json.loads(meta.get("config", "{}"))
+        return state, json.loads(meta.get("config", "{}"))
     except Exception as e:  # noqa: BLE001 - a corrupt file can fail in safetensors or json
-        raise ShapeHandlesError(f"cannot read orientation weights {p} ({type(e).__name__})") from None
+        raise ShapeHandlesError(f"cannot read {what} weights {p} ({type(e).__name__})") from None
+
+
+@functools.lru_cache(maxsize=2)
+def load_estimator(path: str | Path = WEIGHTS) -> tuple[UpScorer, dict]:
+    """The ensemble of a weights file (safetensors, config in its metadata) and its config."""
+    p = Path(path)
+    state, config = read_weights(p)
     if config.get("format") == SINGLE_FORMAT:
         state, config = {f"members.0.{k}": t for k, t in state.items()}, {**config, "members": 1}
     elif config.get("format") != FORMAT:
@@ -136,14 +142,17 @@ def up_probabilities(model: UpScorer, points: np.ndarray, tilt_degrees: float = 
     return model(np.stack([profiles(c) for c in copies])).mean(0).astype(np.float64)
 
 
+def subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """``points`` as ``(P, 3)`` float64, cut to a seeded ``n`` of them when there are more."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return p[np.random.default_rng(seed).choice(len(p), n, replace=False)] if len(p) > n else p
+
+
 def estimate_up(points: np.ndarray, seed: int = 0, weights: str | Path = WEIGHTS) -> UpEstimate:
     """The up axis of a shape given by surface points (any position, scale and axis rotation);
     more points than the network takes are subsampled, seeded by ``seed``."""
     model, config = load_estimator(weights)
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    n = int(config["points"])
-    if len(p) > n:
-        p = p[np.random.default_rng(seed).choice(len(p), n, replace=False)]
+    p = subsample(points, int(config["points"]), seed)
     probs = up_probabilities(model, p, float(config.get("tilt_orbit_degrees", 0.0)))
     k = int(np.argmax(probs))
     return UpEstimate(UP_AXES[k], float(probs[k]), probs)

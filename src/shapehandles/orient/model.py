@@ -16,11 +16,12 @@ from shapehandles.orient.features import SIZE
 
 
 class UpNet(nn.Module):
-    """``(B, 6, SIZE)`` profiles -> ``(B, 6)`` logits of each axis being up."""
+    """``(B, K, size)`` profiles -> ``(B, K)`` logits of each candidate (an up axis of six; a
+    front of four, :mod:`shapehandles.orient.front`)."""
 
-    def __init__(self, widths: tuple[int, ...] = (128, 64)) -> None:
+    def __init__(self, widths: tuple[int, ...] = (128, 64), size: int = SIZE) -> None:
         super().__init__()
-        layers, c = [], SIZE
+        layers, c = [], size
         for w in widths:
             layers += [nn.Linear(c, w), nn.ReLU()]
             c = w
@@ -33,9 +34,9 @@ class UpNet(nn.Module):
 class UpEnsemble(nn.Module):
     """``(B, 6, SIZE)`` -> ``(B, 6)`` log of the members' mean probabilities (a softmax of it gives them back)."""
 
-    def __init__(self, members: int, widths: tuple[int, ...] = (128, 64)) -> None:
+    def __init__(self, members: int, widths: tuple[int, ...] = (128, 64), size: int = SIZE) -> None:
         super().__init__()
-        self.members = nn.ModuleList(UpNet(widths) for _ in range(members))
+        self.members = nn.ModuleList(UpNet(widths, size) for _ in range(members))
 
     def forward(self, profiles: torch.Tensor) -> torch.Tensor:
         probs = torch.stack([torch.softmax(m(profiles), dim=-1) for m in self.members]).mean(0)

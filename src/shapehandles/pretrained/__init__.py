@@ -23,6 +23,7 @@ ENV = "SHAPEHANDLES_MODELS"
 WEIGHTS = "weights.safetensors"
 CARD = "MODEL_CARD.md"
 HANDLES = {"cuboid": "cuboid", "sphere_mesh": "sphere_triangle"}  # --handles -> the handle type
+FRONTS = ("z", "x", "-z", "-x")  # a card's optional front (shapehandles.orient.front.FRONT_NAMES)
 # what the code reads from a card; the rest (data, split, schedule, command, licence) is for people
 REQUIRED = ("name", "category", "handles", "handle_type", "num_handles", "num_points", "latent_dim", "dtype",
             "data", "split", "schedule", "command", "licence", "iou")
@@ -52,6 +53,11 @@ class ShippedModel:
     def size_bytes(self) -> int:
         return self.weights.stat().st_size
 
+    @property
+    def front(self) -> str:
+        """The way its training shapes faced once upright (the card's ``front``; +Z by default)."""
+        return str(self.card.get("front", "z"))
+
     def label(self) -> str:
         return f"{self.name} ({self.card['category']}, {self.card['handles']})"
 
@@ -74,6 +80,8 @@ def read_card(path: Path) -> dict[str, Any]:
     bad += ["iou"] if not (fields["iou"] is None or isinstance(fields["iou"], (int, float))) else []
     if bad:
         raise ShapeHandlesError(f"{path}: model card field(s) {', '.join(bad)} must be numbers (iou: a number or null)")
+    if fields.get("front", "z") not in FRONTS:
+        raise ShapeHandlesError(f"{path}: model card front {fields['front']!r} is not one of {', '.join(FRONTS)}")
     return fields
 
 

@@ -18,7 +18,7 @@ import torch
 from shapehandles import atomic
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.models import checkpoint as ckpt_file
-from shapehandles.pretrained import CARD, HANDLES, WEIGHTS, ShippedModel, card_text, models_dir, read_card, shipped
+from shapehandles.pretrained import CARD, FRONTS, HANDLES, WEIGHTS, ShippedModel, card_text, models_dir, read_card, shipped
 from shapehandles.train.config import PRESETS, TrainConfig
 
 DTYPES = {"fp16": torch.float16, "fp32": torch.float32}
@@ -27,12 +27,15 @@ _NAME = re.compile(r"[a-z0-9][a-z0-9_-]*")
 
 
 def ship(source: Path, name: str, category: str, notes: str = "", dtype: str = "fp16", root: Path | None = None,
-         overwrite: bool = False) -> ShippedModel:
-    """Write ``<root>/<name>/`` (weights + card) from the checkpoint (or run folder) ``source``."""
+         overwrite: bool = False, front: str = "z") -> ShippedModel:
+    """Write ``<root>/<name>/`` (weights + card) from the checkpoint (or run folder) ``source``;
+    ``front`` is the way its upright training shapes faced (``parse --front auto`` turns inputs so)."""
     if not _NAME.fullmatch(name):
         raise ShapeHandlesError(f"model name {name!r}: use lower-case letters, digits, '-' and '_'")
     if not _NAME.fullmatch(category):
         raise ShapeHandlesError(f"category {category!r}: use one lower-case word such as chair")
+    if front not in FRONTS:
+        raise ShapeHandlesError(f"unknown front {front!r}; use one of {', '.join(FRONTS)}")
     if dtype not in DTYPES:
         raise ShapeHandlesError(f"unknown dtype {dtype!r}; use one of {', '.join(DTYPES)}")
     ck = ckpt_file.read(source)
@@ -58,7 +61,7 @@ def ship(source: Path, name: str, category: str, notes: str = "", dtype: str = "
     fields = {
         "name": name, "category": category, "handles": handles, "handle_type": model.handle_type,
         "num_handles": model.num_handles, "num_points": model.num_points, "latent_dim": model.latent_dim,
-        "dtype": dtype, "data": " ".join(map(str, config.data)), "split": config.split, "schedule": schedule(config),
+        "dtype": dtype, "front": front, "data": " ".join(map(str, config.data)), "split": config.split, "schedule": schedule(config),
         "steps_trained": state.get("step"), "command": command(config), "licence": FILL,
         "iou": None, "chamfer_l1": None, "fscore": None, "measured_on": FILL,
     }

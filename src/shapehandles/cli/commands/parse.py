@@ -30,6 +30,7 @@ def main(
     seed: int = 0,
     num_samples: int = 10000,
     up: UpAxis = "y",
+    front: Literal["keep", "auto"] = "keep",
     refine: bool = False,
     steps: int | None = None,
 ) -> None:
@@ -44,6 +45,7 @@ def main(
         seed: seeds the surface sampling and the resampling to the model's point count.
         num_samples: surface points drawn from a mesh.
         up: SOURCE's axis that points up, turned to +Y (z for Z-up CAD / Blender / TOSCA; write negative ones as --up=-z).
+        front: auto: turn SOURCE about its up axis so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces the way the model's training shapes did (a shipped model's card ``front``: +X for the COSEG-trained chair models; +Z for a checkpoint).
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
     """
@@ -57,7 +59,7 @@ def main(
         raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
     settings = None
     with ahead(read_points, source, num_samples, seed) as pending:  # read and sampled while the model loads
-        model, name = _model(checkpoint, category, handles)
+        model, name, facing = _model(checkpoint, category, handles)
         if refine:  # the refinement's module imports torch: it loads while the mesh is read, too
             from shapehandles.apps.refine import RefineSettings
 
@@ -69,7 +71,8 @@ def main(
 
     if len(points) < MIN_POINTS:
         raise ShapeHandlesError(f"{source}: too few points to parse ({len(points)}, need at least {MIN_POINTS})")
-    parsed = parse_surface(model, points, up, seed=seed, refine=settings)  # the model sees +Y up
+    parsed = parse_surface(model, points, up, seed=seed, refine=settings,  # the model sees +Y up
+                           front=facing if front == "auto" else None)
     hs, note = parsed.handles, ""
     if parsed.refined is not None:
         hs, summary = parsed.refined, parsed.refined.meta["refine"]
@@ -84,7 +87,8 @@ def main(
 
 
 def _model(checkpoint: Path | None, category: str | None, handles: str | None):
-    """The parser to use and its shipped name ('' for a checkpoint), or one clear line."""
+    """The parser to use, its shipped name ('' for a checkpoint) and the front its training shapes
+    faced (:data:`shapehandles.orient.front.FRONT_NAMES`), or one clear line."""
     from shapehandles.errors import ShapeHandlesError
     from shapehandles.inference_numpy import load_parser
     from shapehandles.pretrained import HANDLES, describe, select, shipped
@@ -100,7 +104,7 @@ def _model(checkpoint: Path | None, category: str | None, handles: str | None):
         ):
             raise ShapeHandlesError(f"{chosen.folder}: its weights do not match its model card (a {c.handle_type} "
                                     f"{c.kind}, N = {c.num_handles}, {c.num_points} points)")
-        return model, chosen.name
+        return model, chosen.name, chosen.front
     if handles is not None and model.handle_type.name != HANDLES[handles]:
         raise ShapeHandlesError(f"{checkpoint}: a {model.handle_type.name} parser, not --handles {handles}")
-    return model, ""
+    return model, "", "z"
