@@ -118,6 +118,8 @@ def main() -> None:
                     help="how each mesh is turned before parsing: as its record was prepared, or parse's --up")
     ap.add_argument("--front", default="keep", choices=("keep", "auto"),
                     help="auto: turn each upright mesh's estimated front to the model's (parse --front auto)")
+    ap.add_argument("--facing", default="z", choices=("z", "x", "-z", "-x"),
+                    help="with --checkpoint: the front its training shapes faced (a shipped model's card says)")
     ap.add_argument("--steps", type=int, default=None, help="refine steps (default: parse --refine's)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/table1"))
     args = ap.parse_args()
@@ -128,7 +130,7 @@ def main() -> None:
         chosen = {m.name: m for m in shipped()}[args.model]
         model, label, facing = load_checkpoint(chosen.weights, device="cpu"), f"shipped `{args.model}`", chosen.front
     else:
-        model, label, facing = load_checkpoint(args.checkpoint, device="cpu"), f"checkpoint `{args.checkpoint}`", "z"
+        model, label, facing = load_checkpoint(args.checkpoint, device="cpu"), f"checkpoint `{args.checkpoint}`", args.facing
     steps = RefineSettings().steps if args.steps is None else args.steps
     shapes = pooled(args.data, args.split)
     work = args.work
@@ -149,7 +151,7 @@ def write_section(label, args, category, handle_type, steps, scores, seconds, n)
     names = " + ".join(f"`{d.name}`" for d in args.data)
     turn = ("" if args.up == "record" else f", parsed with --up {args.up}") + ("" if args.front == "keep" else " --front auto")
     head = f"## {category}, {handle_type}: {label} on {names} ({args.split}, {n} meshes{turn})"
-    flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"), ("front", "keep"))
+    flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"), ("front", "keep"), ("facing", "z"))
                     if getattr(args, k) != default)
     lines = [head, "",
              f"`.venv/bin/python benchmarks/exp_table1.py --data {' '.join(map(str, args.data))} "

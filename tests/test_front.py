@@ -111,3 +111,22 @@ def test_front_bad_inputs_fail_cleanly(turned_chair, tmp_path):
     with pytest.raises(ShapeHandlesError, match="cannot read front weights"):
         load_front(tmp_path / "junk.safetensors")
     assert_clean_failure(run_cli("orient", tmp_path / "missing.obj", "--front"), "not found")
+
+
+def test_prepare_front_auto_turns_each_record_to_face_plus_z(tmp_path):
+    """``prepare folder --front auto``: a chair written facing -X gets a record whose frame takes
+    its front to +Z (canonical = frame.R^T x_source); ``--front keep`` leaves it as written."""
+    s = generate("chair", 3)
+    root = tmp_path / "meshes"
+    root.mkdir()
+    write_obj(root / "chair.obj", s.vertices @ yaw(3).T, s.faces)  # x_source = yaw(3) p: front at -X
+    (root / "chair.seg").write_text("\n".join(map(str, s.labels.tolist())) + "\n")
+    for front, expected in (("keep", np.eye(3)), ("auto", yaw(3).T)):
+        out = tmp_path / front
+        proc = run_cli("prepare", "folder", "--root", root, "--category", "chair", "--front", front, "-o", out, "--quiet")
+        assert proc.returncode == 0, proc.stderr
+        (record,) = (out / "shapes").glob("*.json")
+        rotation = np.array(json.loads(record.read_text())["frame"].get("rotation", np.eye(3).tolist()))
+        np.testing.assert_allclose(rotation.T, expected, atol=1e-12)
+    proc = run_cli("prepare", "folder", "--root", root, "--category", "chair", "-o", tmp_path / "auto", "--quiet")
+    assert proc.returncode == 2 and "front" in proc.stderr  # a resumed folder keeps its settings

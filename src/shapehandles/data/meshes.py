@@ -86,9 +86,22 @@ def turn_up(mesh: Mesh, up: str) -> Mesh:
     estimates the up axis from seeded surface samples of ``mesh``."""
     if up == "y":
         return mesh
-    q = up_rotation(up, sample_surface(mesh.vertices, mesh.faces, AUTO_POINTS) if up == "auto" else None)
+    return turn(mesh, up_rotation(up, sample_surface(mesh.vertices, mesh.faces, AUTO_POINTS) if up == "auto" else None))
+
+
+def turn(mesh: Mesh, q: np.ndarray) -> Mesh:
+    """``mesh`` (canonical) turned by the proper rotation ``q`` about the origin, the frame still
+    mapping back to the source."""
     frame = Frame(mesh.frame.center, mesh.frame.scale, mesh.frame.rotation @ q.T)
     return Mesh(mesh.vertices @ q.T, mesh.faces, frame, mesh.source, mesh.face_map)
+
+
+def turn_front(mesh: Mesh) -> Mesh:
+    """An upright ``mesh`` turned about +Y so that its front, as the shipped front estimator
+    (:mod:`shapehandles.orient.front`) sees it in seeded surface samples, faces +Z."""
+    from shapehandles.orient.front import estimate_front
+
+    return turn(mesh, estimate_front(sample_surface(mesh.vertices, mesh.faces, AUTO_POINTS)).turn)
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ import numpy as np
 
 from shapehandles import __version__, atomic
 from shapehandles.data.cuboids import CuboidFitConfig, fit_part_cuboids, keep_largest
-from shapehandles.data.meshes import turn_up
+from shapehandles.data.meshes import turn_front, turn_up
 from shapehandles.data.points import shape_points
 from shapehandles.data.sources import Item, load_shape
 from shapehandles.data.sources.base import seeded_split, unit_hash
@@ -72,6 +72,7 @@ class RecordSettings:
     hausdorff: float = 0.2
     sphere_samples: int = 10000
     up: str = "y"  # the source meshes' up axis (shapehandles.up_axis)
+    front: str = "keep"  # "auto": each upright mesh turned so that its estimated front faces +Z
 
     def check(self) -> None:
         if self.handles not in HANDLE_KINDS:
@@ -86,6 +87,10 @@ class RecordSettings:
             raise ShapeHandlesError(f"--up must be one of {', '.join(UP_CHOICES)}, got {self.up!r}")
         if self.up != "y" and self.source in ("grass", "shapeassembly"):
             raise ShapeHandlesError(f"{self.source} boxes are Y-up and have no meshes: drop --up")
+        if self.front not in ("keep", "auto"):
+            raise ShapeHandlesError(f"--front must be keep or auto, got {self.front!r}")
+        if self.front != "keep" and self.source in ("grass", "shapeassembly"):
+            raise ShapeHandlesError(f"{self.source} boxes face one way already and have no meshes: drop --front")
 
 
 def item_seed(settings: RecordSettings, shape_id: str) -> int:
@@ -133,7 +138,8 @@ def _missing_segmentation(item: Item, handles: str) -> ShapeHandlesError:
 def make_record(item: Item, settings: RecordSettings) -> tuple[HandleSet, np.ndarray]:
     """Load one shape and compute its handles and point cloud (canonical frame)."""
     shape = load_shape(item)
-    shape = dataclasses.replace(shape, mesh=turn_up(shape.mesh, settings.up))
+    mesh = turn_up(shape.mesh, settings.up)
+    shape = dataclasses.replace(shape, mesh=turn_front(mesh) if settings.front == "auto" else mesh)
     seed = item_seed(settings, item.id)
     points_when_ready = beside(lambda: shape_points(shape, settings.points, seed))  # overlaps the handles' work
     extra: dict[str, Any] = {}
@@ -201,7 +207,7 @@ def process_item(item: Item, settings: RecordSettings, out: Path, timeout: float
     return item.id, None
 
 
-_ADDED_SETTINGS = {"up": "y"}  # settings newer than some folders, with the value those were prepared with
+_ADDED_SETTINGS = {"up": "y", "front": "keep"}  # settings newer than some folders, with the value those were prepared with
 
 
 def _check_settings(out: Path, settings: RecordSettings) -> None:

@@ -28,6 +28,7 @@ def main(
     timeout: float = 300.0,
     quiet: bool = False,
     up: UpAxis = "y",
+    front: Literal["keep", "auto"] = "keep",
 ) -> None:
     """Write OUTPUT/shapes/<id>.json + <id>.points.npy per shape and OUTPUT/manifest.json.
 
@@ -57,13 +58,15 @@ def main(
         timeout: seconds per shape (0: no limit); a shape over it is recorded as failed and the run goes on.
         quiet: no progress bar.
         up: the meshes' axis that points up, turned to +Y (z for Z-up CAD / Blender / TOSCA; write negative ones as --up=-z).
+        front: auto: turn each upright mesh about +Y so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces +Z, so that shapes facing any way train as one.
     """
     import sys
 
     from shapehandles.data.prepare import RecordSettings, list_source, prepare
     from shapehandles.errors import ShapeHandlesError
 
-    settings = RecordSettings(source=source, handles=handles, points=points, seed=seed, max_cuboids=max_cuboids, up=up)
+    settings = RecordSettings(source=source, handles=handles, points=points, seed=seed, max_cuboids=max_cuboids, up=up,
+                              front=front)
     settings.check()
     parsed_shard = None
     if shard is not None:
