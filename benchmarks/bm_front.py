@@ -1,7 +1,8 @@
 """The shipped front estimator on held-out shapes whose front is known, alone and after the up axis.
 
 Held out: the up estimator's split (:func:`shapehandles.orient.dataset.split`, never trained on) of
-COSEG chairs with a back (front +X; stools have none) and TOSCA (the dog's eight poses, front +Z after ``--up z``), and
+COSEG chairs with a back (front +X; stools have none), the airplanes whose nose was labelled by
+eye (``front_labels.json`` beside this script: 50 of the 52 held out) and TOSCA (the dog's eight poses, front +Z after ``--up z``), and
 procedural chairs, airplanes, animals and posed animals of seeds 1-20 (training used 10000+ and
 20000+). Two measures per shape: the front recovered from the upright points under each of the four
 quarter turns about +Y (a fresh 2048-point subset each); and, under each of the 24 axis rotations,
@@ -13,6 +14,7 @@ the whole orientation (up by :func:`estimate_up`, then front) recovered. Writes 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -34,14 +36,20 @@ from shapehandles.orient.rotations import axis_rotations
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_front import FRONT_OF, POOL_POINTS, has_front  # noqa: E402
 
+LABELS = Path(__file__).with_name("front_labels.json")
+
 
 def held_out(cache: Path) -> dict[str, list[tuple[str, np.ndarray]]]:
     """Per group (a source folder, a procedural kind), ``(name, upright front-+Z points)``."""
     _, test = split(labelled_meshes(data_root()))
     out = defaultdict(list)
+    noses = json.loads(LABELS.read_text())["fronts"]
     for m in test:
         if m.folder in FRONT_OF and has_front(m):
             out[m.folder].append((m.key, canonical_points(m, POOL_POINTS, cache).astype(np.float64) @ yaw(FRONT_OF[m.folder])))
+        elif m.key in noses:
+            turn = yaw(FRONT_NAMES.index(noses[m.key]))
+            out["airplanes (nose by eye)"].append((m.key, canonical_points(m, POOL_POINTS, cache).astype(np.float64) @ turn))
     makers = {"procedural chair": lambda s: generate("chair", s), "procedural airplane": lambda s: generate("airplane", s),
               "procedural animal": lambda s: generate("animal", s), "posed animal": posed_animal}
     for name, make in makers.items():
