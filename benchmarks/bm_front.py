@@ -2,11 +2,12 @@
 
 Held out: the up estimator's split (:func:`shapehandles.orient.dataset.split`, never trained on) of
 COSEG chairs with a back (front +X; stools have none), the airplanes whose nose was labelled by
-eye (``front_labels.json`` beside this script: 50 of the 52 held out) and TOSCA (the dog's eight poses, front +Z after ``--up z``), and
-procedural chairs, airplanes, animals and posed animals of seeds 1-20 (training used 10000+ and
-20000+). Two measures per shape: the front recovered from the upright points under each of the four
-quarter turns about +Y (a fresh 2048-point subset each); and, under each of the 24 axis rotations,
-the whole orientation (up by :func:`estimate_up`, then front) recovered. Writes a table.
+eye (``front_labels.json`` beside this script: 50 of the 52 held out) and TOSCA (the dog's eight
+poses, front +Z after ``--up z``), and procedural chairs, airplanes, animals, posed animals and
+light airplanes (propeller planes, biplanes, gliders) of seeds 1-20 (training used 10000+ and
+20000+). Two measures per shape: the front recovered from the upright points under each of the
+four quarter turns about +Y (a fresh 2048-point subset each); and, under each of the 24 axis
+rotations, the whole orientation (up by :func:`estimate_up`, then front) recovered. Writes a table.
 
     .venv/bin/python benchmarks/bm_front.py [--cache /tmp/orient_points] [--out benchmarks/results/front.md]
 """
@@ -26,7 +27,7 @@ import numpy as np
 from shapehandles import atomic
 from shapehandles.data.meshes import sample_surface
 from shapehandles.data.paths import data_root
-from shapehandles.data.procedural import generate, posed_animal
+from shapehandles.data.procedural import generate, light_airplane, posed_animal
 from shapehandles.eval.report import machine
 from shapehandles.orient.dataset import canonical_points, labelled_meshes, split
 from shapehandles.orient.estimator import estimate_up
@@ -51,7 +52,8 @@ def held_out(cache: Path) -> dict[str, list[tuple[str, np.ndarray]]]:
             turn = yaw(FRONT_NAMES.index(noses[m.key]))
             out["airplanes (nose by eye)"].append((m.key, canonical_points(m, POOL_POINTS, cache).astype(np.float64) @ turn))
     makers = {"procedural chair": lambda s: generate("chair", s), "procedural airplane": lambda s: generate("airplane", s),
-              "procedural animal": lambda s: generate("animal", s), "posed animal": posed_animal}
+              "procedural animal": lambda s: generate("animal", s), "posed animal": posed_animal,
+              "procedural propeller plane / biplane / glider": light_airplane}
     for name, make in makers.items():
         for s in range(1, 21):
             shape = make(s)

@@ -4,7 +4,8 @@ Data: the shapes whose front is known, all turned +Y up and front +Z: the traini
 (:func:`shapehandles.orient.dataset.split`, the up estimator's, so the same meshes stay held out)
 of COSEG chairs with a back (they face +X: turned a quarter; the 49 stools, no label 1, have no
 front) and TOSCA (cat, horse, wolf; the dog is held out),
-plus seeded procedural chairs, airplanes and animals and posed animals (tables have no front).
+plus seeded procedural chairs, airplanes (jets, and propeller planes, biplanes and gliders:
+``procedural.light_airplane``) and animals and posed animals (tables have no front).
 Each pool weighs the same in a batch. Every sample is 2048 of a shape's 4096 canonical points,
 scaled per axis by 0.85-1.15, mirrored across x with probability 1/2, tilted by up to 8 degrees
 (an up axis is never exact), turned about +Y by one of the four quarter turns (its label: where +Z
@@ -26,7 +27,7 @@ import torch
 
 from shapehandles.data.meshes import sample_surface
 from shapehandles.data.paths import data_root
-from shapehandles.data.procedural import generate, posed_animal
+from shapehandles.data.procedural import generate, light_airplane, posed_animal
 from shapehandles.data.sources.coseg import read_eseg
 from shapehandles.orient.dataset import LabelledMesh, canonical_points, labelled_meshes, split
 from shapehandles.orient.estimator import normalise_points
@@ -56,7 +57,8 @@ def pools(cache: Path, procedural: int) -> list[np.ndarray]:
         out.append(np.stack([canonical_points(m, POOL_POINTS, cache) @ yaw(k) for m in train
                              if m.folder == folder and has_front(m)]))
     kinds = [[generate(c, 10_000 + s) for s in range(procedural)] for c in PROCEDURAL]
-    for shapes in kinds + [[posed_animal(20_000 + s) for s in range(procedural)]]:
+    extra = [[posed_animal(20_000 + s) for s in range(procedural)], [light_airplane(10_000 + s) for s in range(procedural)]]
+    for shapes in kinds + extra:
         out.append(np.stack([normalise_points(sample_surface(s.vertices, s.faces, POOL_POINTS, seed=i))
                              for i, s in enumerate(shapes)]))
     return [p.astype(np.float32) for p in out]

@@ -13,7 +13,7 @@ import trimesh
 from conftest import data_root
 from shapehandles.data.cuboids import fit_part_cuboids
 from shapehandles.data.points import union_surface_points
-from shapehandles.data.procedural import CATEGORIES, generate, posed_animal
+from shapehandles.data.procedural import CATEGORIES, generate, light_airplane, posed_animal
 from shapehandles.data.sources import folder, grass, load_shape, partnet, procedural, psb, shapenet
 from shapehandles.data.sources.base import seeded_split
 from shapehandles.errors import ShapeHandlesError
@@ -261,6 +261,19 @@ def test_posed_animals_are_seeded_and_their_standing_twins_unchanged():
     np.testing.assert_allclose(distances(a.vertices), distances(standing.vertices), atol=1e-9)  # moved rigidly
     heights = [np.ptp(posed_animal(s).vertices[:, 1]) / np.ptp(generate("animal", s).vertices[:, 1]) for s in range(20)]
     assert np.std(heights) > 0.05  # poses vary: some crouch or sprawl, some rear up
+
+
+def test_light_airplanes_are_seeded_with_the_nose_at_plus_z_and_their_kinds_vary():
+    """Propeller planes and biplanes carry a propeller at the front (+Z) and the tail at the back;
+    biplanes have two wings a side and struts; gliders neither propeller nor struts."""
+    np.testing.assert_array_equal(light_airplane(3).vertices, light_airplane(3).vertices)
+    kinds = set()
+    for seed in range(30):
+        s = light_airplane(seed)
+        z = {name: s.vertices[np.unique(s.faces[s.labels == k]), 2].mean() for k, name in enumerate(s.part_names)}
+        assert z["vertical_fin"] < 0 < z["wing"] and (z.get("propeller", 1.0) > z["wing"])
+        kinds.add((s.part_names.count("wing"), "propeller" in s.part_names, "strut" in s.part_names))
+    assert kinds == {(2, True, False), (4, True, True), (2, False, False)}
 
 
 def test_procedural_structures_cover_the_advertised_variety():

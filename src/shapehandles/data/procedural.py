@@ -261,6 +261,43 @@ def airplane(rng: np.random.Generator) -> ProceduralShape:
                 at = np.array([0.0, wing_y, wing_z]) + R @ np.array([sx * frac * half, 0.0, 0.0])
                 at = at + np.array([0.0, -(er + wt), 0.1 * chord])
                 b.cylinder("engine", at - (0, 0, el / 2), at + (0, 0, el / 2), er)
+    _tail(b, rng, L, fr, sweep)
+    return b.build("airplane")
+
+
+def light_airplane(seed: int) -> ProceduralShape:
+    """A seeded propeller plane, biplane or glider (+Z nose): a short fuselage with straight wings
+    near the nose (a second one above for a biplane) and a propeller, or a glider's long thin wings;
+    the jets of :func:`airplane` have their wings mid-fuselage."""
+    rng = np.random.default_rng([seed, 2])
+    kind = str(rng.choice(("propeller", "biplane", "glider"), p=(0.4, 0.4, 0.2)))
+    b = _Builder()
+    L, fr = rng.uniform(1.2, 2.0), rng.uniform(0.08, 0.15)
+    b.capsule("fuselage", (0, 0, -L / 2), (0, 0, L / 2), fr)
+    glider = kind == "glider"
+    span = rng.uniform(2.6, 3.6) if glider else rng.uniform(1.4, 2.2)
+    chord = rng.uniform(0.1, 0.18) if glider else rng.uniform(0.25, 0.45)
+    wing_z = rng.uniform(0.05, 0.2) * L if glider else rng.uniform(0.15, 0.32) * L
+    ys = [rng.uniform(-0.6, 0.6) * fr] if kind != "biplane" else [-0.8 * fr, -0.8 * fr + rng.uniform(0.3, 0.5)]
+    for k, wing_y in enumerate(ys):
+        for sx in (-1, 1):
+            R = _rot_z(sx * rng.uniform(0.0, 0.08))
+            center = np.array([0.0, wing_y, wing_z + 0.05 * k]) + R @ np.array([sx * span / 4, 0.0, 0.0])
+            b.box("wing", center, (span / 2, rng.uniform(0.02, 0.04), chord), R)
+    if kind == "biplane":  # struts between the wings
+        for sx in (-1, 1):
+            at = np.array([sx * span * rng.uniform(0.25, 0.4), 0.0, wing_z])
+            b.cylinder("strut", at + (0, ys[0], 0), at + (0, ys[1], 0), 0.012)
+    if not glider:  # two blades across the nose
+        d, tip = rng.uniform(0.3, 0.6), np.array([0.0, 0.0, L / 2 + fr + 0.02])
+        b.box("propeller", tip, (d, 0.04, 0.02))
+        b.box("propeller", tip, (0.04, d, 0.02))
+    _tail(b, rng, L, fr, 0.0)
+    return b.build("airplane")
+
+
+def _tail(b: _Builder, rng: np.random.Generator, L: float, fr: float, sweep: float) -> None:
+    """A fin (one, T-tail or twin) and a horizontal stabiliser at the rear (-Z) of a fuselage of length ``L``."""
     tail_z = -L / 2 + rng.uniform(0.05, 0.15)
     fin_h, fin_c = rng.uniform(0.2, 0.45), rng.uniform(0.2, 0.35)
     fin_sweep = rng.uniform(0.0, 0.5)
@@ -281,7 +318,6 @@ def airplane(rng: np.random.Generator) -> ProceduralShape:
         R = _rot_y(sx * sweep * 0.8)
         b.box("horizontal_stabilizer", np.array([0.0, stab_y, stab_z]) + R @ np.array([sx * stab_span / 4, 0.0, 0.0]),
               (stab_span / 2, 0.02, stab_c), R)
-    return b.build("airplane")
 
 
 def _gait(rng: np.random.Generator, front: bool, side: int, sprawl: float) -> np.ndarray:
