@@ -10,9 +10,9 @@ turn of the input about +Y permutes the four views exactly, so the answer turns 
 
 The canonical front is +Z: procedural shapes, TOSCA's animals turned with ``--up z`` and the
 renders' ``front`` view face it. COSEG's chairs face +X, so models trained on them (the shipped
-chair parsers) say so in their registry entry (:mod:`shapehandles.pretrained`), and ``parse
---front auto`` turns a shape's front to the model's. A front is defined for chairs (the seat's
-open side), animals (the head) and airplanes (the nose); a table's is arbitrary.
+chair parsers) say so in their model card's ``front`` (:mod:`shapehandles.pretrained`), and
+``parse --front auto`` turns a shape's front to the model's. A front is defined for chairs (the
+seat's open side), animals (the head) and airplanes (the nose); a table's or a stool's is arbitrary.
 """
 
 from __future__ import annotations
