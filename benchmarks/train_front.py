@@ -34,7 +34,7 @@ from shapehandles.orient.estimator import normalise_points
 from shapehandles.orient.front import FORMAT, SIZE, WEIGHTS, front_profiles, yaw
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from train_orient import POOL_POINTS, WIDTHS, save, tilt, train_member  # noqa: E402
+from train_orient import POOL_POINTS, WIDTHS, draw, save, tilt, train_member, turned  # noqa: E402
 
 SEEDS = (0, 1, 2)
 FRONT_OF = {"coseg_chairs": 1, "tosca": 0}  # the quarter turn whose yaw(k) @ +Z is the folder's front
@@ -68,12 +68,9 @@ def batch(data: list[np.ndarray], rng: np.random.Generator, size: int, points: i
     """The side views ``(size, 4, SIZE)`` of augmented shapes and their front classes."""
     xs, ys = [], []
     for _ in range(size):
-        pool = data[rng.integers(len(data))]
-        p = pool[rng.integers(len(pool))][rng.choice(POOL_POINTS, points, replace=False)].astype(np.float64)
-        p = p * rng.uniform(0.85, 1.15, size=3) * np.array([rng.choice((-1.0, 1.0)), 1.0, 1.0])
+        p = draw(data, rng, points)
         k = int(rng.integers(4))
-        p = normalise_points(p @ (yaw(k) @ tilt(rng, 8.0)).T) + rng.normal(scale=0.005, size=p.shape)
-        xs.append(front_profiles(p))
+        xs.append(front_profiles(turned(p, yaw(k) @ tilt(rng, 8.0), rng)))
         ys.append(k)
     return torch.from_numpy(np.stack(xs)), torch.tensor(ys)
 

@@ -63,16 +63,27 @@ def tilt(rng: np.random.Generator, max_deg: float) -> np.ndarray:
     return axis_angle(k, rng.uniform(0, max_deg))
 
 
+def draw(pools: list[np.ndarray], rng: np.random.Generator, points: int) -> np.ndarray:
+    """``points`` of a random shape of a random pool, scaled per axis by 0.85-1.15 and mirrored
+    across x half the time (the augmentation before the turn; ``train_front.py`` draws so too)."""
+    pool = pools[rng.integers(len(pools))]
+    p = pool[rng.integers(len(pool))][rng.choice(POOL_POINTS, points, replace=False)].astype(np.float64)
+    return p * rng.uniform(0.85, 1.15, size=3) * np.array([rng.choice((-1.0, 1.0)), 1.0, 1.0])
+
+
+def turned(p: np.ndarray, turn: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``p`` turned by ``turn``, renormalised and jittered by 0.005."""
+    return normalise_points(p @ turn.T) + rng.normal(scale=0.005, size=p.shape)
+
+
 def batch(pools: list[np.ndarray], rng: np.random.Generator, size: int, points: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The profiles ``(size, 6, SIZE)`` of augmented shapes and their up-axis classes."""
     g = axis_rotations()
     xs, ys = [], []
     for _ in range(size):
-        pool = pools[rng.integers(len(pools))]
-        p = pool[rng.integers(len(pool))][rng.choice(POOL_POINTS, points, replace=False)].astype(np.float64)
-        p = p * rng.uniform(0.85, 1.15, size=3) * np.array([rng.choice((-1.0, 1.0)), 1.0, 1.0])
+        p = draw(pools, rng, points)
         turn = g[rng.integers(len(g))] @ tilt(rng, 15.0)
-        p = normalise_points(p @ turn.T) + rng.normal(scale=0.005, size=p.shape)
+        p = turned(p, turn, rng)
         xs.append(profiles(p))
         ys.append(axis_index(turn @ np.array([0.0, 1.0, 0.0])))
     return torch.from_numpy(np.stack(xs).astype(np.float32)), torch.tensor(ys)
