@@ -14,7 +14,10 @@ from shapehandles.data.cuboids import (
     fit_pca_cuboid,
     keep_largest,
     read_seg,
+    split_components,
+    split_part,
 )
+from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import load_handles
 from shapehandles.handles import get_handle_type
 from shapehandles.kernels.cuboid import corners
@@ -219,3 +222,84 @@ def test_polygon_labels_are_carried_to_their_triangles(tmp_path):
     bad.write_text("0\n1\n")
     assert_clean_failure(run_cli("fit-cuboids", obj, "--segmentation", bad, "-o", tmp_path / "x.json"),
                          "2 labels for a mesh with 13 faces (28 triangles)")
+
+
+# --- splitting coarse parts into pieces ---------------------------------------------------
+
+SPLIT = CuboidFitConfig(split_ratio=0.6)
+
+
+def _pi_part() -> tuple[np.ndarray, np.ndarray]:
+    """Two legs under a top rail (a frame like COSEG's legs and stretchers under one label) as ONE
+    connected surface (stacked blocks share their corner vertices): one box around it is 60 % empty."""
+    legs = [(x, (-1.0, 0.8), (-0.1, 0.1)) for x in ((-0.6, -0.4), (0.4, 0.6))]
+    rail = [(x, (0.8, 1.0), (-0.1, 0.1)) for x in ((-0.6, -0.4), (-0.4, 0.4), (0.4, 0.6))]
+    boxes = []
+    for lo_hi in legs + rail:
+        lo, hi = np.array(lo_hi).T
+        boxes.append(trimesh.creation.box(extents=hi - lo).apply_translation((lo + hi) / 2))
+    m = trimesh.util.concatenate(boxes)
+    m.merge_vertices()
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def test_the_frame_is_one_piece_until_split():
+    v, f = _pi_part()
+    comp, _ = split_components(f, np.zeros(len(f), np.int64))
+    assert comp.max() == 0  # connected, so only a cut can separate the legs from the bar
+    assert len(split_part(v, f, CuboidFitConfig())) == 1  # split_ratio 0: the paper's one box per part
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_split_part_separates_the_legs_from_their_rail(seed):
+    v, f = _pi_part()
+    T = trimesh.transformations.random_rotation_matrix(np.random.default_rng(seed).random(3))
+    v = trimesh.transform_points(v, T)
+    pieces = split_part(v, f, SPLIT)
+    assert len(pieces) == 3
+    # the pieces partition the part's faces
+    rows = np.sort(np.concatenate(pieces), axis=1)
+    assert len(rows) == len(f) and len(np.unique(rows, axis=0)) == len(np.unique(np.sort(f, axis=1), axis=0))
+    whole = np.prod(fit_pca_cuboid(v, f)[3:6])
+    split = sum(np.prod(fit_pca_cuboid(v, p)[3:6]) for p in pieces)
+    assert split < 0.6 * whole
+    assert split == pytest.approx(0.009 + 0.009 + 0.006, rel=0.05)  # the two legs' and the rail's boxes (/8)
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("extents", [(0.8, 0.5, 0.2), (0.3, 0.3, 0.3), (1.0, 0.1, 0.1)])
+def test_a_box_like_part_is_never_split(seed, extents):
+    box, _ = _posed(trimesh.creation.box(extents=extents).subdivide().subdivide(), seed)
+    assert len(split_part(np.asarray(box.vertices), np.asarray(box.faces), SPLIT)) == 1
+
+
+def test_fit_part_cuboids_splits_only_when_asked():
+    v, f = _pi_part()
+    labels = np.zeros(len(f), np.int64)
+    plain, n_plain = fit_part_cuboids(v, f, labels)
+    split, n_split = fit_part_cuboids(v, f, labels, SPLIT)
+    assert n_plain == len(plain) == 1 and "split_ratio" not in plain.meta
+    assert n_split == len(split) == 3 and split.meta["split_ratio"] == 0.6
+    q = np.einsum("kpi,kij->kpj", v[None] - split.params[:, None, :3], _axes(split.params))
+    inside = (np.abs(q) <= split.params[:, None, 3:6] + 1e-9).all(-1).any(0)
+    assert inside.all()  # every vertex lies in some piece's box
+    with pytest.raises(ShapeHandlesError, match="--split-parts must be in"):
+        fit_part_cuboids(v, f, labels, CuboidFitConfig(split_ratio=1.0))
+
+
+def _axes(params: np.ndarray) -> np.ndarray:
+    r1, r2 = params[:, 6:9], params[:, 9:12]
+    return np.stack([r1, r2, np.cross(r1, r2)], -1)
+
+
+def test_fit_cuboids_command_splits_parts(tmp_path):
+    v, f = _pi_part()
+    mesh, seg = tmp_path / "frame.obj", tmp_path / "frame.seg"
+    trimesh.Trimesh(v, f, process=False).export(mesh)
+    seg.write_text("\n".join(["1"] * len(f)) + "\n")
+    out = tmp_path / "frame.json"
+    proc = run_cli("fit-cuboids", mesh, "--segmentation", seg, "--split-parts", "0.6", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert len(load_handles(out).params) == 3 and "pieces of parts" in proc.stdout
+    assert_clean_failure(run_cli("fit-cuboids", mesh, "--segmentation", seg, "--split-parts", "1.5", "-o", out),
+                         "--split-parts")

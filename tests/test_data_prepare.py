@@ -128,6 +128,7 @@ def test_prepare_command_fails_cleanly(tmp_path):
     assert_clean_failure(run_cli("prepare", "psb", "--root", tmp_path / "nope", "-o", tmp_path / "b"), "nope")
     assert_clean_failure(run_cli("prepare", "shapenet", "--root", tmp_path, "-o", tmp_path / "c"), "sphere_mesh")
     assert_clean_failure(run_cli("prepare", "folder", "-o", tmp_path / "d"), "--root")
+    assert_clean_failure(run_cli("prepare", "grass", "-o", tmp_path / "e", "--split-parts", "0.5"), "grass gives its boxes")
 
 
 def test_sphere_mesh_supervision(tmp_path):
@@ -154,6 +155,8 @@ def test_sphere_mesh_supervision(tmp_path):
     (["--count", "0"], "--count"),
     (["--limit", "0"], "no shapes"),
     (["--categories", "spaceship"], "spaceship"),
+    (["--split-parts", "1"], "--split-parts must be in [0, 1)"),
+    (["--split-parts", "0.6", "--handles", "sphere_mesh"], "sphere-meshes have no parts"),
 ])
 def test_refused_arguments_create_nothing(tmp_path, capsys, args, needle):
     out = tmp_path / "ds"

@@ -15,6 +15,7 @@ import pytest
 from conftest import assert_clean_failure, data_root, run_cli
 
 from shapehandles.cli.main import main as cli_main
+from shapehandles.data.cuboids import split_components
 from shapehandles.data.sources import coseg, folder
 from shapehandles.errors import ShapeHandlesError
 
@@ -57,7 +58,7 @@ def test_eseg_edge_order_majority_ties_and_components():
     assert owner.tolist() == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
     labels = coseg.face_labels_from_edges(SQUARES_F, np.array(SQUARES_ESEG))
     assert labels.tolist() == [3, 3, 3, 1]  # f3 sees 2, 1, 3: a tie goes to the smallest
-    parts, part_labels = coseg.split_components(np.array(SQUARES_F), labels)
+    parts, part_labels = split_components(np.array(SQUARES_F), labels)
     # label 3 covers the left square and f2 of the right one (apart: two parts); f3 shares
     # vertices with f2 but has another label
     assert parts.tolist() == [0, 0, 1, 2]
@@ -119,6 +120,25 @@ def test_real_coseg_edge_order_and_prepare(tmp_path, capsys):
     assert rec["meta"]["parts"] == len(rec["params"]) >= 2  # one cuboid per connected part
     assert set(rec["meta"]["part_labels"]) <= {1, 2, 3}
     assert np.load(out / "shapes" / "coseg_0001.points.npy").shape == (1024, 3)
+
+
+def test_real_coseg_split_parts_make_tighter_boxes():
+    """``--split-parts 0.6`` (the shipped chair-cuboid's data): the legs and stretchers that COSEG
+    labels as one piece become several boxes, and the supervision's IoU against the mesh rises."""
+    if not (COSEG / "seg").is_dir():
+        pytest.skip(f"COSEG data not found at {COSEG} (set SHAPEHANDLES_DATA)")
+    from shapehandles.data.prepare import RecordSettings, make_record
+    from shapehandles.eval.evaluator import evaluate_pair
+    from shapehandles.eval.shapes import load_shape
+
+    gains = []
+    for it in coseg.list_items(COSEG)[:3]:
+        plain, _ = make_record(it, RecordSettings("coseg", points=16))
+        split, _ = make_record(it, RecordSettings("coseg", points=16, split_parts=0.6))
+        assert len(split.params) >= len(plain.params) and split.meta["split_ratio"] == 0.6
+        gt = load_shape(it.path)
+        gains.append(evaluate_pair(split, gt, surface=False)["iou"] - evaluate_pair(plain, gt, surface=False)["iou"])
+    assert min(gains) > -0.02 and max(gains) > 0.1, gains  # chair 0001: +0.17; the others have no frame to split
 
 
 def test_folder_category_map_infomr_and_one_category(tmp_path):

@@ -7,6 +7,10 @@ with raw vertices) nor sampling noise tilts the axes; the part's vertices projec
 extents, so the box contains the whole part. Then the largest boxes by volume are kept
 (the paper keeps at most 30). Parameters follow the core: ``c, l`` (half-extents), ``r1, r2``
 with ``R``'s columns the box axes.
+
+Coarse segmentations (COSEG's one label for four legs and their stretchers) make boxes that are
+mostly empty. ``split_ratio`` splits such a part into pieces first (:func:`split_part`), much as
+PartNet's finer leaf parts would; off by default, as in the paper.
 """
 
 from __future__ import annotations
@@ -30,6 +34,13 @@ class CuboidFitConfig:
     max_cuboids: int = 30
     ambiguity_ratio: float = 0.9  # variances closer than this ratio: axes in their plane are arbitrary
     min_half_extent: float = 0.005  # flat parts (a single planar face) get this thickness, canonical units
+    split_ratio: float = 0.0  # 0: one box per part (the paper); r in (0, 1): split parts whose pieces' boxes hold < r of its volume
+    split_min_area: float = 0.03  # no piece of a split may have less than this share of its part's area
+    split_depth: int = 4  # at most 2**depth pieces per part
+
+    def check(self) -> None:
+        if not 0.0 <= self.split_ratio < 1.0:
+            raise ShapeHandlesError(f"--split-parts must be in [0, 1) (0: one box per part), got {self.split_ratio}")
 
 
 def surface_moments(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -121,6 +132,75 @@ def fit_pca_cuboid(
     return box_from_axes(R, corners, min_half)
 
 
+def split_components(faces: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One part per connected component (through shared vertices) of each label's faces.
+
+    Returns ``(part (F,) numbered 0.. in order of first face, label of each part)``.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    faces = np.asarray(faces, np.int64)
+    n_f, n_v = len(faces), int(faces.max()) + 1
+    _, code = np.unique(labels, return_inverse=True)
+    # nodes: faces, then one copy of every vertex per label, so only same-label faces meet
+    vnode = n_f + code[:, None] * n_v + faces
+    rows = np.repeat(np.arange(n_f), 3)
+    graph = coo_matrix((np.ones(3 * n_f), (rows, vnode.reshape(-1))), shape=(n_f + n_v * (code.max() + 1),) * 2)
+    _, comp = connected_components(graph, directed=False)
+    _, first, part = np.unique(comp[:n_f], return_index=True, return_inverse=True)
+    order = np.argsort(np.argsort(first, kind="stable"), kind="stable")
+    part = order[part]
+    part_label = np.empty(len(first), np.asarray(labels).dtype)
+    part_label[part] = labels
+    return part, part_label
+
+
+def _volume(box: np.ndarray) -> float:
+    return float(np.prod(box[3:6]))
+
+
+def _best_cut(vertices: np.ndarray, faces: np.ndarray, box: np.ndarray, config: CuboidFitConfig):
+    """The cut of ``faces`` into connected pieces with the least total box volume: a plane across one
+    of ``box``'s axes at a decile of the face centroids, each side split into its connected pieces;
+    ``(volume, pieces)``, or ``None`` when every cut leaves one piece or a piece too small."""
+    axes = np.stack([box[6:9], box[9:12], np.cross(box[6:9], box[9:12])], 1)
+    centroids = vertices[faces].mean(1)
+    min_area = config.split_min_area * face_areas(vertices, faces).sum()
+    best = None
+    for k in range(3):
+        along = centroids @ axes[:, k]
+        for t in np.quantile(along, np.linspace(0.1, 0.9, 9)):
+            pieces = []
+            for side in (faces[along < t], faces[along >= t]):
+                if len(side):
+                    comp, _ = split_components(side, np.zeros(len(side), np.int64))
+                    pieces += [side[comp == c] for c in range(comp.max() + 1)]
+            if len(pieces) < 2 or min(face_areas(vertices, p).sum() for p in pieces) < min_area:
+                continue
+            volume = sum(_volume(fit_pca_cuboid(vertices, p, config.min_half_extent, config.ambiguity_ratio)) for p in pieces)
+            if best is None or volume < best[0]:
+                best = (volume, pieces)
+    return best
+
+
+def split_part(vertices: np.ndarray, faces: np.ndarray, config: CuboidFitConfig, depth: int = 0) -> list[np.ndarray]:
+    """The faces of one part as pieces that boxes fit well: the part as it is, unless the best cut
+    (:func:`_best_cut`) gives pieces whose boxes hold less than ``config.split_ratio`` of the part's
+    box volume; then each piece, split again the same way (to ``config.split_depth``).
+
+    Legs under a rail come apart into legs and rail; a box-like part stays whole (any cut of a box's
+    surface gives pieces with about the box's volume). Cuts are greedy, one at a time: a part that
+    only two cuts together would improve (an H of two legs and a crossbar) stays whole."""
+    if config.split_ratio <= 0 or depth >= config.split_depth or len(faces) < 8:
+        return [faces]
+    box = fit_pca_cuboid(vertices, faces, config.min_half_extent, config.ambiguity_ratio)
+    best = _best_cut(vertices, faces, box, config)
+    if best is None or best[0] >= config.split_ratio * _volume(box):
+        return [faces]
+    return [g for p in best[1] for g in split_part(vertices, p, config, depth + 1)]
+
+
 def keep_largest(params: np.ndarray, k: int, volumes: np.ndarray | None = None) -> np.ndarray:
     """The ``k`` handles of largest volume, in decreasing volume order (stable for ties).
 
@@ -132,25 +212,35 @@ def keep_largest(params: np.ndarray, k: int, volumes: np.ndarray | None = None) 
     return params[order[:k]]
 
 
-def part_faces(faces: np.ndarray, labels: np.ndarray) -> list[np.ndarray]:
-    """The faces of each part of a per-face segmentation ``labels (F,)``, in sorted label order."""
+def part_faces(
+    faces: np.ndarray, labels: np.ndarray, vertices: np.ndarray | None = None, config: CuboidFitConfig = CuboidFitConfig()
+) -> list[np.ndarray]:
+    """The faces of each part of a per-face segmentation ``labels (F,)``, in sorted label order;
+    each split into pieces (:func:`split_part`) when ``config.split_ratio`` asks for it."""
     labels = np.asarray(labels).reshape(-1)
     if len(labels) != len(faces):
         raise ShapeHandlesError(f"segmentation has {len(labels)} labels but the mesh has {len(faces)} faces")
-    return [faces[labels == lab] for lab in np.unique(labels)]
+    parts = [faces[labels == lab] for lab in np.unique(labels)]
+    if config.split_ratio > 0:
+        v = np.asarray(vertices, np.float64)
+        parts = [piece for f in parts for piece in split_part(v, f, config)]
+    return parts
 
 
 def fit_part_cuboids(
     vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, config: CuboidFitConfig = CuboidFitConfig()
 ) -> tuple[HandleSet, int]:
-    """One PCA box per label of a per-face segmentation; returns (the kept boxes, the number of parts).
+    """One PCA box per label of a per-face segmentation (per piece of it, with ``config.split_ratio``);
+    returns (the kept boxes, the number of parts or pieces).
 
     ``labels (F,)`` assigns a part id to every face. Boxes are in the mesh's coordinates.
     """
-    parts = part_faces(faces, labels)
+    config.check()
+    parts = part_faces(faces, labels, vertices, config)
     rows = [fit_pca_cuboid(vertices, f, config.min_half_extent, config.ambiguity_ratio) for f in parts]
     params = keep_largest(np.asarray(rows).reshape(-1, 12), config.max_cuboids)
-    return HandleSet("cuboid", params, meta={"method": "pca", "parts": int(len(parts))}), int(len(parts))
+    meta = {"method": "pca", "parts": int(len(parts)), **({"split_ratio": config.split_ratio} if config.split_ratio else {})}
+    return HandleSet("cuboid", params, meta=meta), int(len(parts))
 
 
 def read_seg(path: str | os.PathLike, num_faces: int | None = None, face_map: FaceMap | None = None) -> np.ndarray:

@@ -73,6 +73,7 @@ class RecordSettings:
     sphere_samples: int = 10000
     up: str = "y"  # the source meshes' up axis (shapehandles.up_axis)
     front: str = "keep"  # "auto": each upright mesh turned so that its estimated front faces +Z
+    split_parts: float = 0.0  # 0: one box per part (the paper); r in (0, 1): split coarse parts (data.cuboids.split_part)
 
     def check(self) -> None:
         if self.handles not in HANDLE_KINDS:
@@ -91,6 +92,10 @@ class RecordSettings:
             raise ShapeHandlesError(f"--front must be keep or auto, got {self.front!r}")
         if self.front != "keep" and self.source in ("grass", "shapeassembly"):
             raise ShapeHandlesError(f"{self.source} boxes face one way already and have no meshes: drop --front")
+        CuboidFitConfig(split_ratio=self.split_parts).check()
+        if self.split_parts and (self.handles not in PART_KINDS or self.source in ("grass", "shapeassembly")):
+            what = f"{self.source} gives its boxes" if self.handles in PART_KINDS else "sphere-meshes have no parts"
+            raise ShapeHandlesError(f"--split-parts splits the parts of segmented meshes ({what}): drop it")
 
 
 def item_seed(settings: RecordSettings, shape_id: str) -> int:
@@ -143,7 +148,7 @@ def make_record(item: Item, settings: RecordSettings) -> tuple[HandleSet, np.nda
     seed = item_seed(settings, item.id)
     points_when_ready = beside(lambda: shape_points(shape, settings.points, seed))  # overlaps the handles' work
     extra: dict[str, Any] = {}
-    cuboid_cfg = CuboidFitConfig(max_cuboids=settings.max_cuboids)
+    cuboid_cfg = CuboidFitConfig(max_cuboids=settings.max_cuboids, split_ratio=settings.split_parts)
     if settings.handles == "cuboid" and shape.cuboids is not None:
         hs = shape.cuboids
         kept = keep_largest(hs.params, settings.max_cuboids)
@@ -207,7 +212,7 @@ def process_item(item: Item, settings: RecordSettings, out: Path, timeout: float
     return item.id, None
 
 
-_ADDED_SETTINGS = {"up": "y", "front": "keep"}  # settings newer than some folders, with the value those were prepared with
+_ADDED_SETTINGS = {"up": "y", "front": "keep", "split_parts": 0.0}  # settings newer than some folders, with the value those were prepared with
 
 
 def _check_settings(out: Path, settings: RecordSettings) -> None:

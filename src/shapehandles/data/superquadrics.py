@@ -98,8 +98,9 @@ def fit_part_superquadrics(
     Like :func:`shapehandles.data.cuboids.fit_part_cuboids`; ``seed`` draws the surface samples.
     """
     v = np.asarray(vertices, dtype=np.float64)
-    parts = part_faces(np.asarray(faces, dtype=np.int64), labels)
     box_cfg = config.cuboids
+    box_cfg.check()
+    parts = part_faces(np.asarray(faces, dtype=np.int64), labels, v, box_cfg)
     rows = []
     for i, f in enumerate(parts):
         box = fit_pca_cuboid(v, f, box_cfg.min_half_extent, box_cfg.ambiguity_ratio)

@@ -16,6 +16,7 @@ def main(
     segmentation: Path | None = None,
     max_cuboids: int = 30,
     up: UpAxis = "y",
+    split_parts: float = 0.0,
 ) -> None:
     """Fit PCA cuboids to the parts of MESH.
 
@@ -28,6 +29,7 @@ def main(
             or any folder with one mesh per part).
         max_cuboids: keep this many boxes at most, the largest by volume (the paper: 30).
         up: MESH's axis that points up, turned to +Y (z for Z-up CAD / Blender / TOSCA; write negative ones as --up=-z).
+        split_parts: split each part whose box is mostly empty into pieces while the pieces' boxes hold less than this share of its volume (0: one box per part, the paper's; see prepare --split-parts).
     """
     from shapehandles.cli.guards import output_file
     from shapehandles.data.cuboids import CuboidFitConfig, fit_part_cuboids, read_seg
@@ -40,7 +42,8 @@ def main(
     output_file(output, (".json",), inputs=(mesh, segmentation))
     if max_cuboids < 1:
         raise ShapeHandlesError(f"--max-cuboids must be at least 1, got {max_cuboids}")
-    config = CuboidFitConfig(max_cuboids=max_cuboids)
+    config = CuboidFitConfig(max_cuboids=max_cuboids, split_ratio=split_parts)
+    config.check()
     if mesh.is_dir():
         if segmentation is not None:
             raise ShapeHandlesError(f"{mesh} is a shape folder of parts: drop --segmentation")
@@ -62,5 +65,5 @@ def main(
     meta = {**hs.meta, "source_path": str(mesh), "segmentation": str(segmentation) if segmentation else None,
             "kept": int(len(hs.params))}
     save_handles(HandleSet("cuboid", hs.params, frame=m.frame, meta=meta), output)
-    print(f"{output}: {len(hs.params)} cuboids from {parts_count} parts" + (
+    print(f"{output}: {len(hs.params)} cuboids from {parts_count} {'pieces of parts' if split_parts else 'parts'}" + (
         f" (kept the {max_cuboids} largest)" if parts_count > max_cuboids else ""))

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shapehandles.data.cuboids import split_components
 from shapehandles.data.meshes import load_mesh
 from shapehandles.data.polygons import read_obj_polygons
 from shapehandles.data.sources.base import Item, Shape, is_hidden
@@ -70,30 +71,6 @@ def face_labels_from_edges(polygons: list[list[int]], edge_labels: np.ndarray, w
     votes = np.zeros((len(polygons), len(values)), np.int64)
     np.add.at(votes, (owner, codes[sides]), 1)
     return values[np.argmax(votes, axis=1)]  # argmax takes the first (smallest) of equal counts
-
-
-def split_components(faces: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One part per connected component (through shared vertices) of each label's faces.
-
-    Returns ``(part (F,) numbered 0.. in order of first face, label of each part)``.
-    """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    faces = np.asarray(faces, np.int64)
-    n_f, n_v = len(faces), int(faces.max()) + 1
-    _, code = np.unique(labels, return_inverse=True)
-    # nodes: faces, then one copy of every vertex per label, so only same-label faces meet
-    vnode = n_f + code[:, None] * n_v + faces
-    rows = np.repeat(np.arange(n_f), 3)
-    graph = coo_matrix((np.ones(3 * n_f), (rows, vnode.reshape(-1))), shape=(n_f + n_v * (code.max() + 1),) * 2)
-    _, comp = connected_components(graph, directed=False)
-    _, first, part = np.unique(comp[:n_f], return_index=True, return_inverse=True)
-    order = np.argsort(np.argsort(first, kind="stable"), kind="stable")
-    part = order[part]
-    part_label = np.empty(len(first), np.asarray(labels).dtype)
-    part_label[part] = labels
-    return part, part_label
 
 
 def read_eseg(path: Path) -> np.ndarray:
