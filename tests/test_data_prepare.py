@@ -145,6 +145,10 @@ def test_sphere_mesh_supervision(tmp_path):
     hs = load_handles(out / "shapes" / f"{items[0].id}.json")
     assert hs.type == "sphere_triangle" and len(hs) > 0
     assert 10 <= hs.meta["num_spheres"] <= 40 and "hausdorff" in hs.meta
+    # a tighter bound (prepare --hausdorff) goes on adding spheres where the paper's stops
+    prepare(items, RecordSettings("procedural", handles="sphere_mesh", points=64, hausdorff=0.05), tmp_path / "fine", progress=False)
+    fine = load_handles(tmp_path / "fine" / "shapes" / f"{items[0].id}.json")
+    assert fine.meta["num_spheres"] > hs.meta["num_spheres"] and fine.meta["hausdorff"] < hs.meta["hausdorff"]
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -157,6 +161,9 @@ def test_sphere_mesh_supervision(tmp_path):
     (["--categories", "spaceship"], "spaceship"),
     (["--split-parts", "1"], "--split-parts must be in [0, 1)"),
     (["--split-parts", "0.6", "--handles", "sphere_mesh"], "sphere-meshes have no parts"),
+    (["--hausdorff", "0", "--handles", "sphere_mesh"], "--hausdorff must be > 0"),
+    (["--max-spheres", "5", "--handles", "sphere_mesh"], "--max-spheres at least 10"),
+    (["--hausdorff", "0.1"], "use them with --handles sphere_mesh"),
 ])
 def test_refused_arguments_create_nothing(tmp_path, capsys, args, needle):
     out = tmp_path / "ds"

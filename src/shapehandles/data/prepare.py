@@ -93,6 +93,12 @@ class RecordSettings:
         if self.front != "keep" and self.source in ("grass", "shapeassembly"):
             raise ShapeHandlesError(f"{self.source} boxes face one way already and have no meshes: drop --front")
         CuboidFitConfig(split_ratio=self.split_parts).check()
+        if not (self.hausdorff > 0 and self.min_spheres <= self.max_spheres):
+            raise ShapeHandlesError(f"--hausdorff must be > 0 and --max-spheres at least {self.min_spheres}, "
+                                    f"got {self.hausdorff} and {self.max_spheres}")
+        paper = RecordSettings(self.source)
+        if self.handles != "sphere_mesh" and (self.hausdorff, self.max_spheres) != (paper.hausdorff, paper.max_spheres):
+            raise ShapeHandlesError("--hausdorff and --max-spheres set the sphere-mesh supervision: use them with --handles sphere_mesh")
         if self.split_parts and (self.handles not in PART_KINDS or self.source in ("grass", "shapeassembly")):
             what = f"{self.source} gives its boxes" if self.handles in PART_KINDS else "sphere-meshes have no parts"
             raise ShapeHandlesError(f"--split-parts splits the parts of segmented meshes ({what}): drop it")

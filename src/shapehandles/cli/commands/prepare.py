@@ -30,6 +30,8 @@ def main(
     up: UpAxis = "y",
     front: Literal["keep", "auto"] = "keep",
     split_parts: float = 0.0,
+    hausdorff: float = 0.2,
+    max_spheres: int = 40,
 ) -> None:
     """Write OUTPUT/shapes/<id>.json + <id>.points.npy per shape and OUTPUT/manifest.json.
 
@@ -61,6 +63,8 @@ def main(
         up: the meshes' axis that points up, turned to +Y (z for Z-up CAD / Blender / TOSCA; write negative ones as --up=-z).
         front: auto: turn each upright mesh about +Y so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces +Z, so that shapes facing any way train as one.
         split_parts: cuboids / superquadrics: split each part whose box is mostly empty (four legs and their stretchers under one label) into pieces, cut by a plane across its box, while the pieces' boxes hold less than this share of its volume (0: one per part, the paper's; COSEG: 0.6; docs/data.md).
+        hausdorff: sphere-meshes: add spheres until the two-sided Hausdorff distance to the mesh is under this (the paper: 0.2, canonical units).
+        max_spheres: sphere-meshes: stop adding spheres here even if the bound is not met (the paper: 40).
     """
     import sys
 
@@ -68,7 +72,7 @@ def main(
     from shapehandles.errors import ShapeHandlesError
 
     settings = RecordSettings(source=source, handles=handles, points=points, seed=seed, max_cuboids=max_cuboids, up=up,
-                              front=front, split_parts=split_parts)
+                              front=front, split_parts=split_parts, hausdorff=hausdorff, max_spheres=max_spheres)
     settings.check()
     parsed_shard = None
     if shard is not None:
