@@ -111,6 +111,8 @@ def test_front_bad_inputs_fail_cleanly(turned_chair, tmp_path):
     with pytest.raises(ShapeHandlesError, match="cannot read front weights"):
         load_front(tmp_path / "junk.safetensors")
     assert_clean_failure(run_cli("orient", tmp_path / "missing.obj", "--front"), "not found")
+    with pytest.raises(ShapeHandlesError, match="cannot estimate the front of points with NaN"):
+        estimate_front(np.full((500, 3), np.nan))
 
 
 def test_prepare_front_auto_turns_each_record_to_face_plus_z(tmp_path):

@@ -49,17 +49,18 @@ class UpEstimate:
         return up_vectors()[UP_AXES.index(self.up)]
 
 
-def normalise_points(points: np.ndarray) -> np.ndarray:
-    """Bounding-box centre at the origin, farthest point at distance 1 (as :func:`shapehandles.data.meshes.normalise`)."""
+def normalise_points(points: np.ndarray, what: str = "the up axis") -> np.ndarray:
+    """Bounding-box centre at the origin, farthest point at distance 1 (as :func:`shapehandles.data.meshes.normalise`);
+    ``what`` is estimated from them, for the error line."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(p) < MIN_POINTS:
-        raise ShapeHandlesError(f"cannot estimate the up axis from {len(p)} points (need at least {MIN_POINTS})")
+        raise ShapeHandlesError(f"cannot estimate {what} from {len(p)} points (need at least {MIN_POINTS})")
     if not np.all(np.isfinite(p)):
-        raise ShapeHandlesError("cannot estimate the up axis of points with NaN or infinite coordinates")
+        raise ShapeHandlesError(f"cannot estimate {what} of points with NaN or infinite coordinates")
     p = p - 0.5 * (p.min(0) + p.max(0))
     scale = float(np.linalg.norm(p, axis=1).max())
     if not scale > 0:
-        raise ShapeHandlesError("cannot estimate the up axis of points that all coincide")
+        raise ShapeHandlesError(f"cannot estimate {what} of points that all coincide")
     return p / scale
 
 

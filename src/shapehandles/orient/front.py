@@ -90,7 +90,7 @@ def estimate_front(upright: np.ndarray, seed: int = 0, weights: str | Path = WEI
     """The front of a shape given by surface points already turned +Y up (any position and scale);
     more points than the network takes are subsampled, seeded by ``seed``."""
     model, config = load_front(weights)
-    p = normalise_points(subsample(upright, int(config["points"]), seed))
+    p = normalise_points(subsample(upright, int(config["points"]), seed), "the front")
     probs = model(front_profiles(p)[None])[0].astype(np.float64)
     k = int(np.argmax(probs))
     return FrontEstimate(FRONT_NAMES[k], float(probs[k]), probs)
