@@ -163,7 +163,7 @@ def _volume(box: np.ndarray) -> float:
 def _best_cut(vertices: np.ndarray, faces: np.ndarray, box: np.ndarray, config: CuboidFitConfig):
     """The cut of ``faces`` into connected pieces with the least total box volume: a plane across one
     of ``box``'s axes at a decile of the face centroids, each side split into its connected pieces;
-    ``(volume, pieces)``, or ``None`` when every cut leaves one piece or a piece too small."""
+    ``(volume, pieces, their boxes)``, or ``None`` when every cut leaves one piece or a piece too small."""
     axes = np.stack([box[6:9], box[9:12], np.cross(box[6:9], box[9:12])], 1)
     centroids = vertices[faces].mean(1)
     min_area = config.split_min_area * face_areas(vertices, faces).sum()
@@ -178,27 +178,32 @@ def _best_cut(vertices: np.ndarray, faces: np.ndarray, box: np.ndarray, config: 
                     pieces += [side[comp == c] for c in range(comp.max() + 1)]
             if len(pieces) < 2 or min(face_areas(vertices, p).sum() for p in pieces) < min_area:
                 continue
-            volume = sum(_volume(fit_pca_cuboid(vertices, p, config.min_half_extent, config.ambiguity_ratio)) for p in pieces)
+            boxes = [fit_pca_cuboid(vertices, p, config.min_half_extent, config.ambiguity_ratio) for p in pieces]
+            volume = sum(_volume(b) for b in boxes)
             if best is None or volume < best[0]:
-                best = (volume, pieces)
+                best = (volume, pieces, boxes)
     return best
 
 
-def split_part(vertices: np.ndarray, faces: np.ndarray, config: CuboidFitConfig, depth: int = 0) -> list[np.ndarray]:
+def split_part(
+    vertices: np.ndarray, faces: np.ndarray, config: CuboidFitConfig, depth: int = 0, box: np.ndarray | None = None
+) -> list[np.ndarray]:
     """The faces of one part as pieces that boxes fit well: the part as it is, unless the best cut
     (:func:`_best_cut`) gives pieces whose boxes hold less than ``config.split_ratio`` of the part's
-    box volume; then each piece, split again the same way (to ``config.split_depth``).
+    box volume; then each piece, split again the same way (to ``config.split_depth``). ``box`` is the
+    part's PCA box when the caller has it already.
 
     Legs under a rail come apart into legs and rail; a box-like part stays whole (any cut of a box's
     surface gives pieces with about the box's volume). Cuts are greedy, one at a time: a part that
     only two cuts together would improve (an H of two legs and a crossbar) stays whole."""
     if config.split_ratio <= 0 or depth >= config.split_depth or len(faces) < 8:
         return [faces]
-    box = fit_pca_cuboid(vertices, faces, config.min_half_extent, config.ambiguity_ratio)
+    if box is None:
+        box = fit_pca_cuboid(vertices, faces, config.min_half_extent, config.ambiguity_ratio)
     best = _best_cut(vertices, faces, box, config)
     if best is None or best[0] >= config.split_ratio * _volume(box):
         return [faces]
-    return [g for p in best[1] for g in split_part(vertices, p, config, depth + 1)]
+    return [g for p, b in zip(best[1], best[2]) for g in split_part(vertices, p, config, depth + 1, b)]
 
 
 def keep_largest(params: np.ndarray, k: int, volumes: np.ndarray | None = None) -> np.ndarray:
