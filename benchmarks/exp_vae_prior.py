@@ -6,15 +6,21 @@ Trains ``cuboid-vae`` at the paper's schedule (2 x 5,000 iterations, batch 32, A
 * ``before``: the regulariser on one batch's moments (``--vae-regulariser batch``) and
   ``z ~ N(0, I)`` (``--prior-components 0``): what every earlier version did;
 * ``after``: the defaults, the unbiased regulariser and the mixture prior fitted to the codes;
-* ``after + cosine``: the same with ``--lr-decay cosine`` (ours, not the paper's constant rate).
+* ``after + cosine``: the same with ``--lr-decay cosine`` (ours, not the paper's constant rate);
+* ``wide, 2 x longer, 64 components``: ``after + cosine`` with a 1,024-wide decoder (``--hidden
+  1024``; the paper's is 256), twice the iterations and a 64-component prior: what the decoder and
+  the prior can reach together (ours).
 
 Each is scored by ``shapehandles evaluate-samples``'s code (:mod:`shapehandles.eval.sample_report`)
 against the held-out ``--split`` (default ``test``): MMD-CD, COV-CD, 1-NNA-CD of as many samples as
 reference shapes, 1,024 surface points each. Two reference rows bound what a prior can reach:
 ``train shapes`` (real training chairs in place of samples) and, per variant, ``decoded training
 codes`` (the decoder at the training codes themselves: no prior can do better than its decoder).
-Prints the table with each variant's ratio to ``before`` and writes ``benchmarks/results/vae_prior.md``.
-Finished runs are kept in ``--work`` and reused.
+A copy check guards the many-component prior: the median Chamfer distance from each sample, and
+from each reference shape, to its nearest of 400 seeded training shapes (samples that copied their
+training shapes would sit nearer than the held-out shapes do). Prints the table with each variant's
+ratio to ``before`` and writes ``benchmarks/results/vae_prior.md``. Finished runs are kept in
+``--work`` and reused; the training seconds are those of their metrics logs.
 
     .venv/bin/python benchmarks/exp_vae_prior.py --data GRASS_DIR [--work /tmp/vae_prior] [--iterations 5000]
 """
@@ -42,18 +48,21 @@ VARIANTS = {
     "before": ["--vae-regulariser", "batch", "--prior-components", "0"],
     "after": [],
     "after + cosine": ["--lr-decay", "cosine"],
+    "wide, 2 x longer, 64 components": ["--lr-decay", "cosine", "--hidden", "1024", "--prior-components", "64"],
 }
+LONGER = {"wide, 2 x longer, 64 components": 2}  # iterations as a multiple of --iterations
+COPY_CHECK = 400
 POINTS = 1024
 
 
 def train(name: str, data: Path, work: Path, iterations: int) -> tuple[Path, float]:
-    out = work / name.replace(" + ", "_")
-    t0 = time.perf_counter()
+    """The variant's run folder (trained unless finished there) and its training seconds."""
+    out = work / name.replace(" + ", "_").replace(", ", "_").replace(" ", "_")
     if not (out / "checkpoint.safetensors").exists():  # the CLI, as a user trains it (its thread setting included)
         subprocess.run([sys.executable, "-m", "shapehandles.cli.main", "train", "--no-progress", "--overwrite",
-                        "cuboid-vae", "--data", str(data), "-o", str(out), "--iterations", str(iterations),
-                        *VARIANTS[name]], check=True)
-    return out, time.perf_counter() - t0
+                        "cuboid-vae", "--data", str(data), "-o", str(out),
+                        "--iterations", str(iterations * LONGER.get(name, 1)), *VARIANTS[name]], check=True)
+    return out, json.loads((out / "metrics.jsonl").read_text().splitlines()[-1])["time_s"]
 
 
 def scores(sets, refs, ref_clouds) -> dict[str, float]:
@@ -62,6 +71,11 @@ def scores(sets, refs, ref_clouds) -> dict[str, float]:
     d = sm.chamfer_matrix(clouds)
     s = len(sets)
     return sm.sample_scores(d[:s, :s], d[s:, s:], d[:s, s:])
+
+
+def near_train(clouds, train_clouds) -> float:
+    """The copy check: the median Chamfer distance from each cloud to its nearest training cloud."""
+    return float(np.median(sm.chamfer_matrix(clouds, train_clouds).min(1)))
 
 
 def main() -> None:
@@ -75,19 +89,23 @@ def main() -> None:
     train_sets = split_sets(args.data, "train", "cuboid")
     picked = [train_sets[i] for i in np.random.default_rng(0).choice(len(train_sets), len(refs), replace=False)]
     ref_clouds = surface_clouds(refs, POINTS, 0, 1, "references")
+    copy_pool = [train_sets[i] for i in np.random.default_rng(2).choice(len(train_sets), COPY_CHECK, replace=False)]
+    train_clouds = surface_clouds(copy_pool, POINTS, 0, 2, "training shapes")
+    ref_near = near_train(ref_clouds, train_clouds)
     rows = [("train shapes (no model)", "", scores(picked, refs, ref_clouds), None, None)]
     for name in VARIANTS:
         out, seconds = train(name, args.data, args.work, args.iterations)
         model = load_checkpoint(out, device="cpu")
         ev = evaluate(model, args.data, None, args.split, POINTS, 0)
         rec = scores(model.decode_handlesets(model.encode(picked)), refs, ref_clouds)
+        near = near_train(surface_clouds(ev.samples, POINTS, 0, 0, "samples"), train_clouds)
         rows.append((name, ev.metrics["prior"], {k: ev.metrics[k] for k in ("mmd_cd", "cov_cd", "nna_cd")}, rec,
-                     (seconds, ev.metrics["spectrum"])))
+                     (seconds, ev.metrics["spectrum"], near)))
         print(name, json.dumps(rows[-1][2]), "decoded training codes:", json.dumps(rec), flush=True)
-    write(rows, args)
+    write(rows, args, ref_near)
 
 
-def write(rows, args) -> None:
+def write(rows, args, ref_near: float) -> None:
     base = rows[1][2]
     lines = [
         "# The VAE's prior: sample quality on held-out GRASS chairs",
@@ -98,17 +116,20 @@ def write(rows, args) -> None:
         " 1e-3 (squared Chamfer, canonical frame). 1-NNA: 0.5 is ideal.",
         "",
         "| variant | prior | 1-NNA-CD | COV-CD | MMD-CD | 1-NNA ratio to before | decoded training codes: 1-NNA / COV"
-        " | training s | codes: trace/Z, dims for 90% |",
-        "|---|---|---|---|---|---|---|---|---|",
+        " | training s | codes: trace/Z, dims for 90% | samples' median CD to the nearest training shape (1e-3) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, prior, s, rec, extra in rows:
         rec_s = "" if rec is None else f"{rec['nna_cd']:.3f} / {rec['cov_cd']:.3f}"
         ratio = "" if extra is None else f"{s['nna_cd'] / base['nna_cd']:.2f}"
-        sec, spec = ("", "") if extra is None else (
-            f"{extra[0]:.0f}", f"{extra[1]['codes']['trace_per_dim']:.3f}, {extra[1]['codes']['dims_90']}")
+        sec, spec, near = ("", "", "") if extra is None else (
+            f"{extra[0]:.0f}", f"{extra[1]['codes']['trace_per_dim']:.3f}, {extra[1]['codes']['dims_90']}",
+            f"{1e3 * extra[2]:.2f}")
         lines.append(f"| {name} | {prior} | {s['nna_cd']:.3f} | {s['cov_cd']:.3f} | {1e3 * s['mmd_cd']:.2f} | {ratio}"
-                     f" | {rec_s} | {sec} | {spec} |")
-    lines += ["", "Targets (issue #15): 1-NNA-CD <= 0.65, COV-CD >= 0.50.", ""]
+                     f" | {rec_s} | {sec} | {spec} | {near} |")
+    lines += ["", f"Copy check: the held-out shapes' own median CD to their nearest of the {COPY_CHECK} training shapes is"
+              f" {1e3 * ref_near:.2f}e-3; samples well below it would be copies of training shapes.",
+              "", "Targets (issue #15): 1-NNA-CD <= 0.65, COV-CD >= 0.50.", ""]
     atomic.write_text(RESULTS, "\n".join(lines))
     print("\n".join(lines))
 
