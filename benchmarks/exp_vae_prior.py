@@ -32,7 +32,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +88,8 @@ def main() -> None:
     train_sets = split_sets(args.data, "train", "cuboid")
     picked = [train_sets[i] for i in np.random.default_rng(0).choice(len(train_sets), len(refs), replace=False)]
     ref_clouds = surface_clouds(refs, POINTS, 0, 1, "references")
-    copy_pool = [train_sets[i] for i in np.random.default_rng(2).choice(len(train_sets), COPY_CHECK, replace=False)]
+    pool = np.random.default_rng(2).choice(len(train_sets), min(COPY_CHECK, len(train_sets)), replace=False)
+    copy_pool = [train_sets[i] for i in pool]
     train_clouds = surface_clouds(copy_pool, POINTS, 0, 2, "training shapes")
     ref_near = near_train(ref_clouds, train_clouds)
     rows = [("train shapes (no model)", "", scores(picked, refs, ref_clouds), None, None)]
@@ -127,7 +127,7 @@ def write(rows, args, ref_near: float) -> None:
             f"{1e3 * extra[2]:.2f}")
         lines.append(f"| {name} | {prior} | {s['nna_cd']:.3f} | {s['cov_cd']:.3f} | {1e3 * s['mmd_cd']:.2f} | {ratio}"
                      f" | {rec_s} | {sec} | {spec} | {near} |")
-    lines += ["", f"Copy check: the held-out shapes' own median CD to their nearest of the {COPY_CHECK} training shapes is"
+    lines += ["", f"Copy check: the held-out shapes' own median CD to their nearest of {COPY_CHECK} seeded training shapes is"
               f" {1e3 * ref_near:.2f}e-3; samples well below it would be copies of training shapes.",
               "", "Targets (issue #15): 1-NNA-CD <= 0.65, COV-CD >= 0.50.", ""]
     atomic.write_text(RESULTS, "\n".join(lines))
