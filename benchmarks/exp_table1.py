@@ -46,13 +46,19 @@ SPLITS = {"test": ("test",), "val": ("val",), "heldout": ("val", "test"), "all":
 
 
 def held_out(data: Path, split: str) -> list[tuple[str, Path, Path]]:
-    """``(stem, handle file, mesh)`` of the split's records that name an existing mesh."""
-    out = []
+    """``(stem, handle file, mesh)`` of the split's records that name an existing mesh; says on
+    stderr how many name none (a record prepared before source paths were absolute names its mesh
+    relative to the folder prepare ran in)."""
+    out, missing = [], []
     for f in sorted((data / "shapes").glob("*.json")):
         meta = load_handles(f).meta
+        if meta.get("split") not in SPLITS[split]:
+            continue
         mesh = Path(meta.get("source_path", ""))
-        if meta.get("split") in SPLITS[split] and mesh.is_file():
-            out.append((f.stem, f, mesh))
+        (out if mesh.is_file() else missing).append((f.stem, f, mesh))
+    if missing:
+        print(f"{data}: {len(missing)} of {len(out) + len(missing)} {split} records name no mesh found from here"
+              f" (e.g. {missing[0][2]}): left out", file=sys.stderr)
     return out
 
 
@@ -138,7 +144,7 @@ def main() -> None:
     for sub in ("gt", "supervision"):
         (work / sub).mkdir(parents=True)
     for stem, f, mesh in shapes:
-        (work / "gt" / f"{stem}{mesh.suffix}").symlink_to(mesh)
+        (work / "gt" / f"{stem}{mesh.suffix}").symlink_to(mesh.absolute())
         shutil.copyfile(f, work / "supervision" / f"{stem}.json")
     seconds = parse_all(model, shapes, work, steps, args.up, facing if args.front == "auto" else None)
     scores = {name: evaluate(work / name, work / "gt") for name in ("parse", "refine", "supervision")}

@@ -1,15 +1,20 @@
 """The VAE's prior before and after (#15): sample quality on held-out GRASS chairs, in one run.
 
-Trains ``cuboid-vae`` at the paper's schedule (2 x 5,000 iterations, batch 32, Adam 1e-3) on the
-``train`` split of a ``shapehandles prepare grass`` folder, in three variants from the same seed:
+Trains ``cuboid-vae`` at the paper's schedule (2 x 5,000 iterations, batch 32, Adam 1e-3; the wide
+variants longer) on the ``train`` split of a ``shapehandles prepare grass`` folder, in these variants
+from the same seed:
 
 * ``before``: the regulariser on one batch's moments (``--vae-regulariser batch``) and
   ``z ~ N(0, I)`` (``--prior-components 0``): what every earlier version did;
 * ``after``: the defaults, the unbiased regulariser and the mixture prior fitted to the codes;
 * ``after + cosine``: the same with ``--lr-decay cosine`` (ours, not the paper's constant rate);
+* ``after, 128 components``: the defaults with a 128-component prior: what a more local prior does
+  for the paper's decoder and schedule;
 * ``wide, 2 x longer, 64 components``: ``after + cosine`` with a 1,024-wide decoder (``--hidden
-  1024``; the paper's is 256), twice the iterations and a 64-component prior: what the decoder and
-  the prior can reach together (ours).
+  1024``; the paper's is 256), twice the iterations and a 64-component prior;
+* ``wide, 4 x longer, 256 components``: the same at four times the iterations with a 256-component
+  prior (about 7 training codes a component): what the decoder and the prior can reach together
+  (ours; chosen on the val split, docs/generation.md).
 
 Each is scored by ``shapehandles evaluate-samples``'s code (:mod:`shapehandles.eval.sample_report`)
 against the held-out ``--split`` (default ``test``): MMD-CD, COV-CD, 1-NNA-CD of as many samples as
@@ -47,9 +52,11 @@ VARIANTS = {
     "before": ["--vae-regulariser", "batch", "--prior-components", "0"],
     "after": [],
     "after + cosine": ["--lr-decay", "cosine"],
+    "after, 128 components": ["--prior-components", "128"],
     "wide, 2 x longer, 64 components": ["--lr-decay", "cosine", "--hidden", "1024", "--prior-components", "64"],
+    "wide, 4 x longer, 256 components": ["--lr-decay", "cosine", "--hidden", "1024", "--prior-components", "256"],
 }
-LONGER = {"wide, 2 x longer, 64 components": 2}  # iterations as a multiple of --iterations
+LONGER = {"wide, 2 x longer, 64 components": 2, "wide, 4 x longer, 256 components": 4}  # x --iterations
 COPY_CHECK = 400
 POINTS = 1024
 

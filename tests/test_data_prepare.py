@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,6 +107,15 @@ def test_bad_files_land_in_failures_and_are_retried(tmp_path):
     # sphere-meshes need no segmentation; a different setting is refused, not mixed in
     with pytest.raises(ShapeHandlesError, match="handles='cuboid'"):
         prepare(folder.list_items(src), RecordSettings("folder", points=64, handles="sphere_mesh"), out, progress=False)
+
+
+def test_a_relative_root_is_recorded_as_an_absolute_source_path(tmp_path, monkeypatch):
+    """Benchmarks that score against the meshes run from another folder than prepare did."""
+    _folder_with_bad_files(tmp_path / "meshes")
+    monkeypatch.chdir(tmp_path)
+    prepare(folder.list_items(Path("meshes")), RecordSettings("folder", points=64), tmp_path / "ds", progress=False)
+    meta = json.loads((tmp_path / "ds" / "shapes" / "good.json").read_text())["meta"]
+    assert meta["source_path"] == str(tmp_path / "meshes" / "good.obj")
 
 
 def test_shards_and_workers_give_the_same_records(tmp_path):

@@ -178,7 +178,8 @@ def make_record(item: Item, settings: RecordSettings) -> tuple[HandleSet, np.nda
     meta = {
         **hs.meta, **shape.meta, **extra,
         "id": item.id, "category": item.category, "source": item.source, "split": split, "split_rule": rule,
-        "source_path": item.path, **({"source_index": item.index} if item.source == "grass" else {}),
+        "source_path": os.path.abspath(item.path) if item.path else item.path,  # findable from any folder
+        **({"source_index": item.index} if item.source == "grass" else {}),
     }
     record = HandleSet(hs.type, hs.params, hs.existence, shape.mesh.frame, _json_safe(meta))
     return record, points

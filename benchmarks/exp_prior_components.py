@@ -1,0 +1,71 @@
+"""How many mixture components the VAE's prior should have (#15): refit one trained VAE's prior.
+
+A trained ``cuboid-vae`` run is loaded, the mixture prior (:mod:`shapehandles.models.prior`) is
+refitted to its training codes with each ``--components`` count in turn (the training noise ``c``
+added, seed 0, as training does), and each refit's samples are scored against the ``--split``
+(default ``val``: choose on val, report on test) with the metrics of ``evaluate-samples`` and the
+copy check of ``exp_vae_prior.py``: the samples' median Chamfer distance to their nearest of 400
+seeded training shapes, beside the references' own. The first row is the run's own prior, the
+baseline of the ratio column. Prints a Markdown table; writes nothing.
+
+    .venv/bin/python benchmarks/exp_prior_components.py --data GRASS_DIR --checkpoint RUN [--split val] --components 128 256 512 [--temperature 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from exp_vae_prior import COPY_CHECK, POINTS, near_train, scores  # noqa: E402
+
+from shapehandles.apps.generate import sample  # noqa: E402
+from shapehandles.eval.report import machine  # noqa: E402
+from shapehandles.eval.sample_report import split_sets, surface_clouds  # noqa: E402
+from shapehandles.inference import load_checkpoint  # noqa: E402
+from shapehandles.models.prior import CodePrior  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", type=Path, required=True, help="the run's prepared dataset ('shapehandles prepare grass')")
+    ap.add_argument("--checkpoint", type=Path, required=True, help="a finished cuboid-vae run with a fitted prior")
+    ap.add_argument("--split", default="val")
+    ap.add_argument("--components", type=int, nargs="+", required=True)
+    ap.add_argument("--temperature", type=float, default=1.0)
+    args = ap.parse_args()
+    model = load_checkpoint(args.checkpoint, device="cpu")
+    if model.prior_name != "fitted":
+        raise SystemExit(f"{args.checkpoint}: not a VAE with a fitted prior")
+    refs, train_sets = split_sets(args.data, args.split, "cuboid"), split_sets(args.data, "train", "cuboid")
+    ref_clouds = surface_clouds(refs, POINTS, 0, 1, "references")
+    pool = np.random.default_rng(2).choice(len(train_sets), min(COPY_CHECK, len(train_sets)), replace=False)
+    train_clouds = surface_clouds([train_sets[i] for i in pool], POINTS, 0, 2, "training shapes")
+    codes = model.encode(train_sets).float().cpu()
+    run = args.checkpoint if args.checkpoint.is_dir() else args.checkpoint.parent
+    c = json.loads((run / "config.json").read_text())["loss"]["vae_c"]  # the training noise the prior adds
+    rows = []
+    for k in [None, *args.components]:
+        if k is not None:
+            model.model.prior = CodePrior(codes.shape[1], k).fit(codes, c, seed=0)
+        sets = sample(model, len(refs), seed=0, temperature=args.temperature)
+        near = near_train(surface_clouds(sets, POINTS, 0, 0, "samples"), train_clouds)
+        rows.append((k or f"{model.model.prior.weights.shape[0]} (the run's)", scores(sets, refs, ref_clouds), near))
+    base = rows[0][1]["nna_cd"]
+    print(f"`{' '.join(sys.argv)}` ({machine()}, load {os.getloadavg()[0]:.1f}); {len(refs)} {args.split} shapes,"
+          f" as many samples, seed 0, temperature {args.temperature}; the references' own near distance"
+          f" {1e3 * near_train(ref_clouds, train_clouds):.2f}e-3\n")
+    print("| components | 1-NNA-CD | COV-CD | MMD-CD (1e-3) | 1-NNA ratio to the run's prior | near (1e-3) |")
+    print("|---|---|---|---|---|---|")
+    for k, s, near in rows:
+        print(f"| {k} | {s['nna_cd']:.3f} | {s['cov_cd']:.3f} | {1e3 * s['mmd_cd']:.2f} | {s['nna_cd'] / base:.2f}"
+              f" | {1e3 * near:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
