@@ -19,10 +19,8 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).parent))
-from exp_vae_prior import COPY_CHECK, POINTS, near_train, scores  # noqa: E402
+from exp_vae_prior import POINTS, copy_check_clouds, near_train, scores  # noqa: E402
 
 from shapehandles.apps.generate import sample  # noqa: E402
 from shapehandles.eval.report import machine  # noqa: E402
@@ -44,8 +42,7 @@ def main() -> None:
         raise SystemExit(f"{args.checkpoint}: not a VAE with a fitted prior")
     refs, train_sets = split_sets(args.data, args.split, "cuboid"), split_sets(args.data, "train", "cuboid")
     ref_clouds = surface_clouds(refs, POINTS, 0, 1, "references")
-    pool = np.random.default_rng(2).choice(len(train_sets), min(COPY_CHECK, len(train_sets)), replace=False)
-    train_clouds = surface_clouds([train_sets[i] for i in pool], POINTS, 0, 2, "training shapes")
+    train_clouds = copy_check_clouds(train_sets)
     codes = model.encode(train_sets).float().cpu()
     run = args.checkpoint if args.checkpoint.is_dir() else args.checkpoint.parent
     c = json.loads((run / "config.json").read_text())["loss"]["vae_c"]  # the training noise the prior adds

@@ -79,6 +79,12 @@ def scores(sets, refs, ref_clouds) -> dict[str, float]:
     return sm.sample_scores(d[:s, :s], d[s:, s:], d[:s, s:])
 
 
+def copy_check_clouds(train_sets) -> list:
+    """Surface clouds of the copy check's seeded training shapes (at most ``COPY_CHECK``)."""
+    pool = np.random.default_rng(2).choice(len(train_sets), min(COPY_CHECK, len(train_sets)), replace=False)
+    return surface_clouds([train_sets[i] for i in pool], POINTS, 0, 2, "training shapes")
+
+
 def near_train(clouds, train_clouds) -> float:
     """The copy check: the median Chamfer distance from each cloud to its nearest training cloud."""
     return float(np.median(sm.chamfer_matrix(clouds, train_clouds).min(1)))
@@ -95,9 +101,7 @@ def main() -> None:
     train_sets = split_sets(args.data, "train", "cuboid")
     picked = [train_sets[i] for i in np.random.default_rng(0).choice(len(train_sets), len(refs), replace=False)]
     ref_clouds = surface_clouds(refs, POINTS, 0, 1, "references")
-    pool = np.random.default_rng(2).choice(len(train_sets), min(COPY_CHECK, len(train_sets)), replace=False)
-    copy_pool = [train_sets[i] for i in pool]
-    train_clouds = surface_clouds(copy_pool, POINTS, 0, 2, "training shapes")
+    train_clouds = copy_check_clouds(train_sets)
     ref_near = near_train(ref_clouds, train_clouds)
     rows = [("train shapes (no model)", "", scores(picked, refs, ref_clouds), None, None)]
     for name in VARIANTS:
