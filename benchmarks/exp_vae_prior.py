@@ -6,15 +6,16 @@ from the same seed:
 
 * ``before``: the regulariser on one batch's moments (``--vae-regulariser batch``) and
   ``z ~ N(0, I)`` (``--prior-components 0``): what every earlier version did;
-* ``after``: the defaults, the unbiased regulariser and the mixture prior fitted to the codes;
-* ``after + cosine``: the same with ``--lr-decay cosine`` (ours, not the paper's constant rate);
-* ``after, 128 components``: the defaults with a 128-component prior: what a more local prior does
-  for the paper's decoder and schedule;
+* ``after, 10 components``: the unbiased regulariser and a 10-component mixture prior fitted to
+  the codes, stored with full covariances: the defaults of the versions before the low-rank prior;
+* ``after``: the defaults, the same regulariser and a prior of up to 256 components (at least 6
+  training codes each) stored at rank 16 (chosen on the val split, docs/generation.md);
+* ``after + cosine``: the defaults with ``--lr-decay cosine`` (ours, not the paper's constant rate);
 * ``wide, 2 x longer, 64 components``: ``after + cosine`` with a 1,024-wide decoder (``--hidden
-  1024``; the paper's is 256), twice the iterations and a 64-component prior;
-* ``wide, 4 x longer, 256 components``: the same at four times the iterations with a 256-component
-  prior (about 7 training codes a component): what the decoder and the prior can reach together
-  (ours; chosen on the val split, docs/generation.md).
+  1024``; the paper's is 256), twice the iterations and a 64-component full-covariance prior;
+* ``wide, 4 x longer, 256 components``: the same at four times the iterations with 256 full
+  components (about 7 training codes a component): what the decoder and the prior can reach
+  together (ours; chosen on the val split).
 
 Each is scored by ``shapehandles evaluate-samples``'s code (:mod:`shapehandles.eval.sample_report`)
 against the held-out ``--split`` (default ``test``): MMD-CD, COV-CD, 1-NNA-CD of as many samples as
@@ -50,11 +51,13 @@ from shapehandles.inference import load_checkpoint
 RESULTS = Path(__file__).parent / "results" / "vae_prior.md"
 VARIANTS = {
     "before": ["--vae-regulariser", "batch", "--prior-components", "0"],
+    "after, 10 components": ["--prior-components", "10", "--prior-rank", "0"],
     "after": [],
     "after + cosine": ["--lr-decay", "cosine"],
-    "after, 128 components": ["--prior-components", "128"],
-    "wide, 2 x longer, 64 components": ["--lr-decay", "cosine", "--hidden", "1024", "--prior-components", "64"],
-    "wide, 4 x longer, 256 components": ["--lr-decay", "cosine", "--hidden", "1024", "--prior-components", "256"],
+    "wide, 2 x longer, 64 components": ["--lr-decay", "cosine", "--hidden", "1024", "--prior-components", "64",
+                                        "--prior-rank", "0"],
+    "wide, 4 x longer, 256 components": ["--lr-decay", "cosine", "--hidden", "1024", "--prior-components", "256",
+                                         "--prior-rank", "0"],
 }
 LONGER = {"wide, 2 x longer, 64 components": 2, "wide, 4 x longer, 256 components": 4}  # x --iterations
 COPY_CHECK = 400
@@ -71,9 +74,9 @@ def train(name: str, data: Path, work: Path, iterations: int) -> tuple[Path, flo
     return out, json.loads((out / "metrics.jsonl").read_text().splitlines()[-1])["time_s"]
 
 
-def scores(sets, refs, ref_clouds) -> dict[str, float]:
+def scores(sets, refs, ref_clouds, seed: int = 0) -> dict[str, float]:
     """MMD / COV / 1-NNA of ``sets`` against the reference clouds (the report's sampler and seeds)."""
-    clouds = surface_clouds(sets, POINTS, 0, 0, "sets") + ref_clouds
+    clouds = surface_clouds(sets, POINTS, seed, 0, "sets") + ref_clouds
     d = sm.chamfer_matrix(clouds)
     s = len(sets)
     return sm.sample_scores(d[:s, :s], d[s:, s:], d[:s, s:])

@@ -96,7 +96,7 @@ def test_empty_set_in_a_batch_is_refused():
 
 def test_preset_models_are_under_the_papers_10_mb():
     sizes = {name: model_size_bytes(build_model(cfg.model)) for name, cfg in PRESETS.items()}
-    assert all(s < 10e6 for s in sizes.values()), sizes  # a VAE's fitted prior included (10 x 256 x 256 floats)
+    assert all(s < 10e6 for s in sizes.values()), sizes  # a VAE's prior included (256 x 256 x 16 floats)
     nets = {name: model_size_bytes(build_model(dataclasses.replace(cfg.model, prior_components=0)))
             for name, cfg in PRESETS.items()}
     assert nets["cuboid-parse"] > nets["cuboid-ae"] > nets["cuboid-vae"]  # 1024 / 512 / 256-d codes

@@ -15,8 +15,9 @@ from hypothesis import strategies as st
 from _train_fixtures import make_dataset, train_tiny_vae
 from shapehandles import apps, losses
 from shapehandles.errors import ShapeHandlesError
+from shapehandles.handle_file import load_handles
 from shapehandles.inference import load_checkpoint
-from shapehandles.models.prior import CodePrior, fit_mixture
+from shapehandles.models.prior import CODES_PER_COMPONENT, CodePrior, fit_mixture, low_rank
 from shapehandles.train import TrainConfig
 
 
@@ -98,9 +99,51 @@ def test_an_unfitted_prior_is_the_standard_normal_and_few_codes_fill_few_compone
     prior = CodePrior(3, components=4)
     z = prior.sample(5, torch.Generator().manual_seed(7), temperature=2.0)
     torch.testing.assert_close(z, 2.0 * torch.randn(5, 3, generator=torch.Generator().manual_seed(7)))
-    prior.fit(torch.randn(3, 3, generator=torch.Generator().manual_seed(0)), noise_var=0.01)
-    assert int((prior.weights > 0).sum()) == 2  # at most n - 1 components from n codes
-    assert torch.isfinite(prior.sample(10, torch.Generator().manual_seed(0))).all()
+    for n, filled in ((3, 1), (2 * CODES_PER_COMPONENT + 1, 2), (100, 4)):
+        prior.fit(torch.randn(n, 3, generator=torch.Generator().manual_seed(0)), noise_var=0.01)
+        assert int((prior.weights > 0).sum()) == filled  # n // CODES_PER_COMPONENT, at least 1, at most K
+        assert torch.isfinite(prior.sample(10, torch.Generator().manual_seed(0))).all()
+
+
+@given(st.integers(3, 12), st.integers(1, 11), st.integers(0, 10_000))
+@settings(max_examples=25, deadline=None)
+def test_low_rank_storage_is_exact_for_rank_r_plus_isotropic(dim, rank, seed):
+    """A covariance A A^T + s^2 I with A of rank <= r comes back exactly; any other comes back
+    with its top r directions and the mean of the rest (the PPCA solution), trace kept."""
+    rank = min(rank, dim - 1)
+    g = torch.Generator().manual_seed(seed)
+    a = torch.randn(2, dim, rank, generator=g, dtype=torch.float64)
+    s2 = torch.rand(2, generator=g, dtype=torch.float64) + 0.01
+    cov = a @ a.transpose(1, 2) + s2[:, None, None] * torch.eye(dim, dtype=torch.float64)
+    w, rest = low_rank(cov, rank)
+    torch.testing.assert_close(w @ w.transpose(1, 2) + rest[:, None, None] * torch.eye(dim, dtype=torch.float64), cov)
+    b = torch.randn(1, dim, dim, generator=g, dtype=torch.float64)
+    full = b @ b.transpose(1, 2) + 0.01 * torch.eye(dim, dtype=torch.float64)
+    w, rest = low_rank(full, rank)
+    approx = w @ w.transpose(1, 2) + rest[:, None, None] * torch.eye(dim, dtype=torch.float64)
+    evals, evecs = torch.linalg.eigh(full[0])
+    top = evecs[:, -rank:]
+    torch.testing.assert_close(top.T @ approx[0] @ top, torch.diag(evals[-rank:]))  # the top directions kept
+    assert float(torch.diagonal(approx[0]).sum()) == pytest.approx(float(evals.sum()), rel=1e-9)
+
+
+def test_a_low_rank_prior_samples_its_covariance_and_matches_the_full_one_on_small_components():
+    """Components of fewer codes than the rank: the low-rank prior is the full one, in K Z r floats."""
+    g = torch.Generator().manual_seed(3)
+    codes = torch.randn(60, 12, generator=g) * torch.linspace(1.0, 0.05, 12) + 0.5
+    full = CodePrior(12, components=10).fit(codes, noise_var=0.01)
+    small = CodePrior(12, components=10, rank=6).fit(codes, noise_var=0.01)  # 6 codes per component on average
+    assert full.rank == 0 and small.rank == 6 and "scale_tril" not in dict(small.named_buffers())
+    assert small.factors.shape == (10, 12, 6)
+    torch.testing.assert_close(small.weights, full.weights)
+    torch.testing.assert_close(small.means, full.means)
+    z = small.sample(40_000, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(torch.cov(z.double().T), small.covariance(), atol=0.03, rtol=0.05)
+    counts = torch.tensor([(full.weights[k] * len(codes)).item() for k in range(10)])
+    few = counts < 6.5  # fewer codes than the rank: a sample covariance of rank < 6, stored exactly
+    assert few.any()
+    torch.testing.assert_close(small.component_covariances()[few], full.component_covariances()[few], atol=2e-3, rtol=0)
+    assert CodePrior(12, components=2, rank=12).rank == 0  # a rank as large as the code is the full form
 
 
 @pytest.fixture(scope="module")
@@ -113,12 +156,11 @@ def test_training_fits_the_prior_to_the_training_codes(trained):
     m = load_checkpoint(trained, device="cpu")
     assert m.prior_name == "fitted"
     data = Path(trained).parent.parent / "data"
-    from shapehandles.handle_file import load_handles
-
     sets = [load_handles(p) for p in sorted((data / "shapes").glob("*.json"))]
     codes = m.encode(sets).double()
     prior = m.model.prior
-    assert int((prior.weights > 0).sum()) == 3  # 4 shapes fill at most 3 of the 10 components
+    assert int((prior.weights > 0).sum()) == 1  # 4 shapes fill one of the 256 components (n // 6, at least 1)
+    assert prior.rank == 16 and prior.factors.shape == (256, 64, 16)  # stored low-rank: exact here (rank 3 + cI)
     centre = (prior.weights.double()[:, None] * prior.means.double()).sum(0)
     torch.testing.assert_close(centre, codes.mean(0), atol=1e-5, rtol=0)  # EM's M-step keeps both moments
     cov = m.prior_covariance()
@@ -152,6 +194,30 @@ def test_a_vae_written_before_the_prior_loads_and_samples_the_standard_normal(tr
     assert read.loss.vae_regulariser == "batch" and read.model.prior_components == 0
 
 
+def test_a_vae_written_before_the_low_rank_prior_reads_its_full_factors(trained, tmp_path):
+    """A checkpoint of the previous version: full Cholesky factors under ``prior.scale_tril`` and
+    no ``prior_rank`` field. It loads with the full form and samples what that prior samples."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    m = load_checkpoint(trained, device="cpu")
+    codes = m.encode([load_handles(p) for p in sorted((Path(trained).parent.parent / "data" / "shapes").glob("*.json"))])
+    full = CodePrior(m.latent_dim, 256).fit(codes.float(), 0.01)
+    with safe_open(str(trained), framework="pt") as f:
+        meta = f.metadata()
+        tensors = {k: f.get_tensor(k) for k in f.keys() if not k.startswith("model/prior.")}
+    tensors.update({f"model/prior.{k}": v.contiguous() for k, v in full.state_dict().items()})
+    config = json.loads(meta["config"])
+    del config["model"]["prior_rank"]
+    old = tmp_path / "old.safetensors"
+    save_file(tensors, str(old), metadata={**meta, "config": json.dumps(config)})
+    back = load_checkpoint(old, device="cpu")
+    assert back.model.prior.rank == 0 and back.prior_name == "fitted"
+    want = full.sample(3, torch.Generator().manual_seed(5))
+    torch.testing.assert_close(back.model.prior.sample(3, torch.Generator().manual_seed(5)), want)
+    assert TrainConfig.from_json(config).model.prior_rank == 0
+
+
 def test_resuming_a_finished_run_keeps_its_prior(trained):
     from shapehandles.train import checkpoint as ckpt_io
     from shapehandles.train import run
@@ -168,6 +234,8 @@ def test_bad_prior_choices_are_refused(trained):
         m.sample_codes(2, prior="flow")
     with pytest.raises(ShapeHandlesError, match="prior-components"):
         TrainConfig().replace(prior_components=-1).validate()
+    with pytest.raises(ShapeHandlesError, match="prior-rank"):
+        TrainConfig().replace(prior_rank=-1).validate()
     with pytest.raises(ShapeHandlesError, match="vae-regulariser"):
         TrainConfig().replace(vae_regulariser="kl").validate()
 

@@ -14,5 +14,5 @@ def build_model(config: ModelConfig, seed: int = 0) -> HandleModel:
         torch.manual_seed(seed)
         return HandleModel(
             config.kind, config.handle_type, config.num_handles, config.latent_dim, config.hidden,
-            config.prior_components,
+            config.prior_components, config.prior_rank,
         )

@@ -27,9 +27,14 @@ class ModelConfig:
     hidden: int = 256
     num_points: int = 1024
     """Points per input shape (parser); each shape's points are resampled to this many."""
-    prior_components: int = 10
-    """VAE: Gaussian components of the sampling prior, fitted to the training codes when training
-    ends (ours; 0: sample the paper's N(0, I); docs/training.md, "The VAE's prior")."""
+    prior_components: int = 256
+    """VAE: the most Gaussian components of the sampling prior, fitted to the training codes when
+    training ends; n training shapes fill at most n // 6 (ours; 0: sample the paper's N(0, I);
+    docs/training.md, "The VAE's prior")."""
+    prior_rank: int = 16
+    """VAE: each prior component's covariance is stored as its top r principal directions plus an
+    isotropic rest (probabilistic PCA, K x Z x r floats); 0 (or >= the code size): full Cholesky
+    factors, K x Z x Z floats."""
 
     def validate(self) -> "ModelConfig":
         """Raise one clear line for a value that cannot work."""
@@ -40,8 +45,9 @@ class ModelConfig:
         for name in ("num_handles", "latent_dim", "hidden", "num_points"):
             if getattr(self, name) < 1:
                 raise ShapeHandlesError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
-        if self.prior_components < 0:
-            raise ShapeHandlesError(f"--prior-components must be at least 0, got {self.prior_components}")
+        for name in ("prior_components", "prior_rank"):
+            if getattr(self, name) < 0:
+                raise ShapeHandlesError(f"--{name.replace('_', '-')} must be at least 0, got {getattr(self, name)}")
         return self
 
     @property
@@ -51,5 +57,6 @@ class ModelConfig:
 
 def legacy_fields(model: dict) -> dict:
     """Fields a model config written before them lacks, with the values that give what those runs
-    did: a VAE then sampled N(0, I) (no fitted prior). Merge them under the config's own fields."""
-    return {"prior_components": 0} if model.get("kind") == "vae" else {}
+    did: a VAE then sampled N(0, I) (no fitted prior), and one written before the low-rank prior
+    stored full covariances. Merge them under the config's own fields."""
+    return {"prior_components": 0, "prior_rank": 0} if model.get("kind") == "vae" else {}

@@ -27,7 +27,7 @@ class HandleModel(nn.Module):
 
     def __init__(
         self, kind: Kind, handle_type: str, num_handles: int, latent_dim: int, hidden: int = 256,
-        prior_components: int = 0,
+        prior_components: int = 0, prior_rank: int = 0,
     ):
         super().__init__()
         if kind not in KINDS:
@@ -40,7 +40,7 @@ class HandleModel(nn.Module):
         # able to match N(0, I), hence a linear map after the pool (VAE only).
         self.to_latent = nn.Linear(latent_dim, latent_dim) if kind == "vae" else nn.Identity()
         self.decoder = SetDecoder(latent_dim, handle_type, num_handles, hidden)
-        self.prior = CodePrior(latent_dim, prior_components) if kind == "vae" and prior_components > 0 else None
+        self.prior = CodePrior(latent_dim, prior_components, prior_rank) if kind == "vae" and prior_components > 0 else None
 
     def encode(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Points ``(B, P, 3)`` (parser) or handle params ``(B, M, D)`` + mask -> code ``(B, Z)``."""

@@ -3,11 +3,18 @@
 The decoder is trained on ``Q(x) + delta``, ``delta ~ N(0, cI)``, at the codes of the training
 shapes. However well the regulariser pulls those codes toward ``N(0, I)``, sampling is only
 sound where the decoder was trained. So after training the codes of the training set are
-fitted by a ``K``-component Gaussian mixture (EM, full covariances), and each component's
-covariance gets the training noise ``cI`` added: the mixture then describes the very inputs
-the decoder saw. ``z ~ prior`` draws a component, then ``mu_k + T L_k eps`` (``T``: the
-temperature, ``L_k``: the Cholesky factor). An unfitted prior (``fitted == 0``, checkpoints
-written before it) is the paper's ``N(0, I)``. See docs/training.md "The VAE's prior".
+fitted by a Gaussian mixture (EM, full covariances) of at most ``K`` components and at least
+:data:`CODES_PER_COMPONENT` codes per component, and each component's covariance
+gets the training noise ``cI`` added: the mixture then describes the very inputs the decoder
+saw. ``z ~ prior`` draws a component, then ``mu_k + T L_k eps`` (``T``: the temperature).
+
+How ``L_k`` is stored: with ``rank == 0`` as the full Cholesky factor (``K Z^2`` floats; every
+checkpoint written before the rank), with ``rank = r`` as probabilistic PCA (Tipping & Bishop
+1999): ``Sigma_k ~ W_k W_k^T + s_k^2 I`` from the top ``r`` eigenpairs of the fitted covariance,
+``s_k^2`` the mean of the others (``K Z r`` floats). A component of ``n_k <= r`` codes has a
+sample covariance of rank below ``r``, so there the low-rank form loses nothing but the spread
+of the added noise. An unfitted prior (``fitted == 0``, checkpoints written before it) is the
+paper's ``N(0, I)``. See docs/training.md "The VAE's prior".
 
 The parameters are buffers of :class:`CodePrior`, so they live in the checkpoint's weights and
 follow the model across devices and DDP ranks.
@@ -21,14 +28,26 @@ import torch
 from torch import nn
 
 
-class CodePrior(nn.Module):
-    """A ``K``-component Gaussian mixture over ``Z``-d codes; ``N(0, I)`` until :meth:`fit` runs."""
+CODES_PER_COMPONENT = 6
+"""A dataset of ``n`` codes fills at most ``n // 6`` components. On GRASS's 1,777 training chairs
+1-NNA kept improving down to 256 components (about 7 codes each) and got worse at 512 (3.5 each),
+the samples drifting toward copies (docs/generation.md)."""
 
-    def __init__(self, dim: int, components: int):
+
+class CodePrior(nn.Module):
+    """A Gaussian mixture of at most ``K`` components over ``Z``-d codes, its covariances full
+    (``rank`` 0, or ``rank >= Z``) or rank ``r`` plus isotropic; ``N(0, I)`` until :meth:`fit` runs."""
+
+    def __init__(self, dim: int, components: int, rank: int = 0):
         super().__init__()
+        self.rank = rank if 0 < rank < dim else 0
         self.register_buffer("weights", torch.full((components,), 1.0 / components))
         self.register_buffer("means", torch.zeros(components, dim))
-        self.register_buffer("scale_tril", torch.eye(dim).repeat(components, 1, 1))
+        if self.rank:
+            self.register_buffer("factors", torch.zeros(components, dim, self.rank))
+            self.register_buffer("noise_std", torch.ones(components))
+        else:
+            self.register_buffer("scale_tril", torch.eye(dim).repeat(components, 1, 1))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.uint8))
 
     @property
@@ -36,18 +55,26 @@ class CodePrior(nn.Module):
         return bool(self.fitted)
 
     def fit(self, codes: torch.Tensor, noise_var: float, seed: int = 0, iterations: int = 100) -> "CodePrior":
-        """Fit the mixture to ``codes (n, Z)`` (float64 EM); each covariance gets ``noise_var * I``."""
+        """Fit the mixture to ``codes (n, Z)`` (float64 EM); each covariance gets ``noise_var * I``.
+        ``min(K, n // CODES_PER_COMPONENT)`` components are filled (at least one), the rest weigh 0."""
         dim = self.means.shape[1]
         if codes.ndim != 2 or codes.shape[1] != dim or codes.shape[0] < 2:
             raise ValueError(f"need at least 2 codes of dimension {dim}, got {tuple(codes.shape)}")
-        k = min(self.weights.shape[0], codes.shape[0] - 1)  # a small dataset fills fewer components
+        k = max(1, min(self.weights.shape[0], codes.shape[0] // CODES_PER_COMPONENT))
         w, mu, cov = fit_mixture(codes.detach().double().cpu(), k, seed, iterations, reg=max(noise_var, 1e-6))
         self.weights.zero_()
         self.weights[:k] = w
         self.means.zero_()
         self.means[:k] = mu
-        self.scale_tril.copy_(torch.eye(dim).expand_as(self.scale_tril))
-        self.scale_tril[:k] = torch.linalg.cholesky(cov)
+        if self.rank:
+            factors, noise_var_k = low_rank(cov, self.rank)
+            self.factors.zero_()
+            self.factors[:k] = factors
+            self.noise_std.fill_(1.0)
+            self.noise_std[:k] = noise_var_k.sqrt()
+        else:
+            self.scale_tril.copy_(torch.eye(dim).expand_as(self.scale_tril))
+            self.scale_tril[:k] = torch.linalg.cholesky(cov)
         self.fitted.fill_(1)
         return self
 
@@ -58,14 +85,26 @@ class CodePrior(nn.Module):
         if not self.is_fitted:
             return temperature * eps
         comp = torch.multinomial(self.weights.cpu(), n, replacement=True, generator=generator)
-        tril = self.scale_tril.cpu()[comp]
-        return self.means.cpu()[comp] + temperature * (tril @ eps[:, :, None])[:, :, 0]
+        if self.rank:
+            eps_r = torch.randn(n, self.rank, generator=generator)
+            spread = (self.factors.cpu()[comp] @ eps_r[:, :, None])[:, :, 0] + self.noise_std.cpu()[comp, None] * eps
+        else:
+            spread = (self.scale_tril.cpu()[comp] @ eps[:, :, None])[:, :, 0]
+        return self.means.cpu()[comp] + temperature * spread
+
+    def component_covariances(self) -> torch.Tensor:
+        """``(K, Z, Z)`` float64 covariance of every component, as it is sampled."""
+        if self.rank:
+            f = self.factors.double()
+            eye = torch.eye(f.shape[1], dtype=f.dtype)
+            return f @ f.transpose(1, 2) + self.noise_std.double()[:, None, None] ** 2 * eye
+        tril = self.scale_tril.double()
+        return tril @ tril.transpose(1, 2)
 
     def covariance(self) -> torch.Tensor:
         """``(Z, Z)`` covariance of the whole mixture (identity when unfitted)."""
         w, mu = self.weights.double(), self.means.double()
-        tril = self.scale_tril.double()
-        within = torch.einsum("k,kij->ij", w, tril @ tril.transpose(1, 2))
+        within = torch.einsum("k,kij->ij", w, self.component_covariances())
         centre = (w[:, None] * mu).sum(0)
         between = torch.einsum("k,ki,kj->ij", w, mu - centre, mu - centre)
         return within + between
@@ -103,6 +142,17 @@ def fit_mixture(
             break
         last = ll.mean().item()
     return w, mu, cov
+
+
+def low_rank(cov: torch.Tensor, rank: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Probabilistic PCA of each ``(Z, Z)`` covariance in ``cov (k, Z, Z)``: factors ``W (k, Z, r)``
+    and isotropic variances ``s^2 (k,)`` with ``W W^T + s^2 I`` the closest such model (maximum
+    likelihood, Tipping & Bishop 1999): ``s^2`` the mean of the ``Z - r`` smallest eigenvalues,
+    ``W = U_r (Lambda_r - s^2)^(1/2)``."""
+    evals, evecs = torch.linalg.eigh(cov)  # ascending
+    rest = evals[:, : -rank].mean(1)
+    top = (evals[:, -rank:] - rest[:, None]).clamp_min(0.0)
+    return evecs[:, :, -rank:] * top.sqrt()[:, None, :], rest
 
 
 def _cov(x: torch.Tensor, r: torch.Tensor, centred: bool = False) -> torch.Tensor:
