@@ -139,6 +139,10 @@ def test_a_low_rank_prior_samples_its_covariance_and_matches_the_full_one_on_sma
     torch.testing.assert_close(small.means, full.means)
     z = small.sample(40_000, torch.Generator().manual_seed(0))
     torch.testing.assert_close(torch.cov(z.double().T), small.covariance(), atol=0.03, rtol=0.05)
+    w, mu = small.weights.double(), small.means.double()
+    centred = mu - (w[:, None] * mu).sum(0)
+    brute = sum(w[k] * (small.component_covariances()[k] + torch.outer(centred[k], centred[k])) for k in range(10))
+    torch.testing.assert_close(small.covariance(), brute)  # the K-free form against the component sum
     counts = torch.tensor([(full.weights[k] * len(codes)).item() for k in range(10)])
     few = counts < 6.5  # fewer codes than the rank: a sample covariance of rank < 6, stored exactly
     assert few.any()

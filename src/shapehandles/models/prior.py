@@ -3,9 +3,9 @@
 The decoder is trained on ``Q(x) + delta``, ``delta ~ N(0, cI)``, at the codes of the training
 shapes. However well the regulariser pulls those codes toward ``N(0, I)``, sampling is only
 sound where the decoder was trained. So after training the codes of the training set are
-fitted by a Gaussian mixture (EM, full covariances) of at most ``K`` components and at least
-:data:`CODES_PER_COMPONENT` codes per component, and each component's covariance
-gets the training noise ``cI`` added: the mixture then describes the very inputs the decoder
+fitted by a Gaussian mixture (EM, full covariances) of at most ``K`` components and at most
+one per :data:`CODES_PER_COMPONENT` codes, and each component's covariance gets the training
+noise ``cI`` added: the mixture then describes the very inputs the decoder
 saw. ``z ~ prior`` draws a component, then ``mu_k + T L_k eps`` (``T``: the temperature).
 
 How ``L_k`` is stored: with ``rank == 0`` as the full Cholesky factor (``K Z^2`` floats; every
@@ -102,9 +102,15 @@ class CodePrior(nn.Module):
         return tril @ tril.transpose(1, 2)
 
     def covariance(self) -> torch.Tensor:
-        """``(Z, Z)`` covariance of the whole mixture (identity when unfitted)."""
+        """``(Z, Z)`` covariance of the whole mixture (identity when unfitted), without forming
+        the ``K`` component covariances of a low-rank prior."""
         w, mu = self.weights.double(), self.means.double()
-        within = torch.einsum("k,kij->ij", w, self.component_covariances())
+        if self.rank:
+            f = self.factors.double()
+            iso = (w * self.noise_std.double() ** 2).sum() * torch.eye(f.shape[1], dtype=f.dtype)
+            within = torch.einsum("k,kir,kjr->ij", w, f, f) + iso
+        else:
+            within = torch.einsum("k,kij->ij", w, self.component_covariances())
         centre = (w[:, None] * mu).sum(0)
         between = torch.einsum("k,ki,kj->ij", w, mu - centre, mu - centre)
         return within + between
