@@ -7,12 +7,13 @@ coseg`` / ``psb`` / ``folder``), the mesh is parsed as ``shapehandles parse --up
 surface samples, seed 0; ``--up record``, the default, turns it as its record was prepared, so the
 parser sees the supervision's orientation; ``--up auto`` is what a user without that knowledge
 gets; ``--front auto`` also turns each upright mesh's estimated front to the model's, as ``parse
---front auto`` does), then refined as ``parse --refine`` does, and the parses and the dataset's own handle sets (the supervision) are scored against the
+--front auto`` does; ``--views N`` keeps the best of N turned / mirrored views, as ``parse --views N``
+does), then refined as ``parse --refine`` does, and the parses and the dataset's own handle sets (the supervision) are scored against the
 meshes by ``shapehandles evaluate`` (protocol v1: IoU, Chamfer-L1, F-score@0.02). The model is a
 shipped one (``--model NAME``) or a checkpoint (``--checkpoint RUN``). Appends one section per run
 to ``benchmarks/results/table1.md`` (a rerun of the same model and data replaces its section).
 
-    .venv/bin/python benchmarks/exp_table1.py --data COSEG_DIR --model chair-cuboid [--up auto] [--work /tmp/table1]
+    .venv/bin/python benchmarks/exp_table1.py --data COSEG_DIR --model chair-cuboid [--up auto] [--views 16] [--work /tmp/table1]
 """
 
 from __future__ import annotations
@@ -80,7 +81,7 @@ def turned(points: np.ndarray, record: Path, up: str) -> np.ndarray:
     return load_handles(record).frame.rotation.T if up == "record" else up_rotation(up, points)
 
 
-def parse_all(model, shapes, work: Path, steps: int, up: str, front: str | None = None) -> dict[str, float]:
+def parse_all(model, shapes, work: Path, steps: int, up: str, front: str | None = None, views: int = 1) -> dict[str, float]:
     """Write the plain and the refined parse of every mesh; seconds per shape of each step."""
     from shapehandles.apps.parse import parse_surface
     from shapehandles.apps.refine import RefineSettings
@@ -91,7 +92,8 @@ def parse_all(model, shapes, work: Path, steps: int, up: str, front: str | None 
         points = read_points(mesh, num_samples=10_000, seed=0)
         q = turned(points, record, up)
         t_read = time.perf_counter() - t0
-        parsed = parse_surface(model, points, q, seed=0, refine=RefineSettings(steps=steps, seed=0), front=front)
+        parsed = parse_surface(model, points, q, seed=0, refine=RefineSettings(steps=steps, seed=0), front=front,
+                              views=views)
         t_parse, t_refine = t_parse + t_read + parsed.seconds["parse"], t_refine + parsed.seconds["refine"]
         for name, h in (("parse", parsed.handles), ("refine", parsed.refined)):
             save_handles(h, work / name / f"{stem}.json")
@@ -127,6 +129,7 @@ def main() -> None:
     ap.add_argument("--facing", default="z", choices=("z", "x", "-z", "-x"),
                     help="with --checkpoint: the front its training shapes faced (a shipped model's card says)")
     ap.add_argument("--steps", type=int, default=None, help="refine steps (default: parse --refine's)")
+    ap.add_argument("--views", type=int, default=1, help="views parsed per mesh, the best kept (parse --views)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/table1"))
     args = ap.parse_args()
     from shapehandles.apps.refine import RefineSettings
@@ -146,7 +149,8 @@ def main() -> None:
     for stem, f, mesh in shapes:
         (work / "gt" / f"{stem}{mesh.suffix}").symlink_to(mesh.absolute())
         shutil.copyfile(f, work / "supervision" / f"{stem}.json")
-    seconds = parse_all(model, shapes, work, steps, args.up, facing if args.front == "auto" else None)
+    seconds = parse_all(model, shapes, work, steps, args.up, facing if args.front == "auto" else None,
+                        args.views)
     scores = {name: evaluate(work / name, work / "gt") for name in ("parse", "refine", "supervision")}
     category = "/".join(sorted({str(load_handles(f).meta.get("category", "?")) for _, f, _ in shapes}))
     write_section(label, args, category, model.handle_type.name, steps, scores, seconds, len(shapes))
@@ -155,9 +159,10 @@ def main() -> None:
 def write_section(label, args, category, handle_type, steps, scores, seconds, n) -> None:
     sup = scores["supervision"]["iou"]
     names = " + ".join(f"`{d.name}`" for d in args.data)
-    turn = ("" if args.up == "record" else f", parsed with --up {args.up}") + ("" if args.front == "keep" else " --front auto")
+    turn = ("" if args.up == "record" else f", parsed with --up {args.up}") + ("" if args.front == "keep" else " --front auto") + (
+        "" if args.views == 1 else f", best of {args.views} views")
     head = f"## {category}, {handle_type}: {label} on {names} ({args.split}, {n} meshes{turn})"
-    flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"), ("front", "keep"), ("facing", "z"))
+    flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"), ("front", "keep"), ("facing", "z"), ("views", 1))
                     if getattr(args, k) != default)
     lines = [head, "",
              f"`.venv/bin/python benchmarks/exp_table1.py --data {' '.join(map(str, args.data))} "

@@ -147,3 +147,67 @@ def test_parse_surface_takes_an_up_name_or_its_rotation_and_maps_back(parsers):
     np.testing.assert_allclose(by_name.handles.frame.to_source(np.zeros((1, 3))),
                                upright.frame.to_source(np.zeros((1, 3))) @ q, atol=1e-9)
     assert "refine" in by_name.refined.meta and set(by_name.seconds) == {"parse", "refine"}
+
+
+def test_view_maps_are_distinct_orthogonal_maps_keeping_up_each_then_mirrored_and_bad_counts_are_refused():
+    from shapehandles.apps.parse import MAX_VIEWS, view_maps
+    from shapehandles.errors import ShapeHandlesError
+
+    for count in (1, 2, 3, 8, MAX_VIEWS):
+        maps = view_maps(count)
+        assert len(maps) == count and len({m.round(9).tobytes() for m in maps}) == count
+        np.testing.assert_array_equal(maps[0], np.eye(3))
+        for m in maps:
+            np.testing.assert_allclose(m @ m.T, np.eye(3), atol=1e-12)
+            np.testing.assert_allclose(m @ [0.0, 1.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)  # +Y stays up
+        assert [round(np.linalg.det(m)) for m in maps] == [1, -1] * (count // 2) + [1] * (count % 2)
+    quarter = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(view_maps(8)[2], quarter, atol=1e-12)  # 8: the quarter turns
+    np.testing.assert_allclose(view_maps(8)[3], quarter @ np.diag([-1.0, 1.0, 1.0]), atol=1e-12)
+    for bad in (0, MAX_VIEWS + 1):
+        with pytest.raises(ShapeHandlesError, match="views must be 1 to 32"):
+            view_maps(bad)
+
+
+def test_best_view_keeps_the_view_whose_mapped_back_handles_score_lowest(parsers):
+    """Against a loop that parses each view and maps its sphere-triangles back by hand (centres
+    ``x -> m^T x``, radii kept): the same scores, the lowest one's handles, and one view is the parse."""
+    from shapehandles.apps.parse import best_view, view_maps
+    from shapehandles.inference import load_checkpoint
+
+    model = load_checkpoint(parsers["sphere_triangle"], device="cpu")
+    pts = canonical_points("chair", 5)
+    objective = Objective(get_handle_type("sphere_triangle"), _subset(pts), 64, 0)
+    best = best_view(model, pts, 8, 0, RefineSettings())
+    backs, scores = [], []
+    for m in view_maps(8):
+        hs = model.parse_points(pts @ m.T, normalize=False)
+        back = hs.params.copy()
+        back[:, 3:] = (hs.params[:, 3:].reshape(-1, 3, 3) @ m).reshape(-1, 9)  # rows: x m = (m^T x)^T
+        backs.append(back)
+        scores.append(objective(back[hs.existence > 0.5]))
+    assert best.meta["views"]["objectives"] == pytest.approx(scores, rel=1e-6)
+    assert best.meta["views"]["chosen"] == int(np.argmin(scores)) and best.meta["views"]["tried"] == 8
+    np.testing.assert_allclose(best.params, backs[int(np.argmin(scores))], atol=1e-6)
+    one = best_view(model, pts, 1, 0, RefineSettings())
+    np.testing.assert_array_equal(one.params, model.parse_points(pts, normalize=False).params)
+
+
+def test_parse_views_writes_the_chosen_view_and_a_bad_count_is_refused(parsers, tmp_path):
+    import trimesh
+
+    s = generate("chair", 6)
+    mesh = tmp_path / "chair.obj"
+    trimesh.Trimesh(s.vertices, s.faces, process=False).export(mesh)
+    out = tmp_path / "views.json"
+    proc = run_cli("parse", mesh, "--checkpoint", parsers["sphere_triangle"], "--views", "4", "--refine", "--steps", "5",
+                   "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    meta = json.loads(out.read_text())["meta"]
+    assert meta["views"]["tried"] == 4 and len(meta["views"]["objectives"]) == 4 and "refine" in meta
+    assert meta["refine"]["objective_before"] == pytest.approx(min(meta["views"]["objectives"]), rel=1e-9)
+    assert f"best of 4 views: view {meta['views']['chosen']}" in proc.stdout
+    for bad in ("0", "33"):
+        proc = run_cli("parse", mesh, "--checkpoint", parsers["sphere_triangle"], "--views", bad, "-o", tmp_path / "x.json")
+        assert_clean_failure(proc, "--views must be 1 to 32")
+        assert proc.returncode == 2 and not (tmp_path / "x.json").exists()

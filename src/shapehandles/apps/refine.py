@@ -79,12 +79,17 @@ def refine_handles(hs: HandleSet, points: np.ndarray, settings: RefineSettings =
         return _refine(hs, points, settings)
 
 
-def _refine(hs: HandleSet, points: np.ndarray, settings: RefineSettings) -> tuple[HandleSet, dict]:
-    ht = get_handle_type(hs.type)
+def objective_on(ht: HandleType, points: np.ndarray, settings: RefineSettings) -> Objective:
+    """The objective a refinement with ``settings`` minimises, on its seeded subset of ``points``."""
     rng = np.random.default_rng(settings.seed)
     pts = np.asarray(points, dtype=np.float64)
     pts = pts[rng.choice(len(pts), settings.points, replace=False)] if len(pts) > settings.points else pts
-    objective = Objective(ht, pts, settings.samples, settings.seed)
+    return Objective(ht, pts, settings.samples, settings.seed)
+
+
+def _refine(hs: HandleSet, points: np.ndarray, settings: RefineSettings) -> tuple[HandleSet, dict]:
+    ht = get_handle_type(hs.type)
+    objective = objective_on(ht, points, settings)
     alive = np.flatnonzero(hs.existence > EXISTS)
     out = HandleSet(hs.type, hs.params.copy(), hs.existence.copy(), frame=hs.frame, meta=dict(hs.meta))
     if not len(alive):

@@ -33,6 +33,7 @@ def main(
     front: Literal["keep", "auto"] = "keep",
     refine: bool = False,
     steps: int | None = None,
+    views: int = 1,
 ) -> None:
     """Parse ``source`` with ``checkpoint`` (or a shipped model) and write the handles to ``out``.
 
@@ -48,6 +49,7 @@ def main(
         front: auto: turn SOURCE about its up axis so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces the way the model's training shapes did (a shipped model's card ``front``: +X for the COSEG-trained chair models; +Z for a checkpoint).
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
+        views: parse this many views of SOURCE (turned by even steps about +Y, each also mirrored across x = 0; 8: the quarter turns; at most 32) and keep the one whose handles fit SOURCE's points best (the --refine objective); more than 1 imports torch.
     """
     from shapehandles.cli.ahead import ahead
     from shapehandles.cli.guards import output_file
@@ -57,6 +59,10 @@ def main(
     output_file(out, (".json",), inputs=(source, checkpoint))
     if steps is not None and (steps < 1 or not refine):
         raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
+    from shapehandles.apps.parse import MAX_VIEWS
+
+    if not 1 <= views <= MAX_VIEWS:
+        raise ShapeHandlesError(f"--views must be 1 to {MAX_VIEWS}, got {views}")
     settings = None
     with ahead(read_points, source, num_samples, seed) as pending:  # read and sampled while the model loads
         model, name, facing = _model(checkpoint, category, handles)
@@ -72,12 +78,14 @@ def main(
     if len(points) < MIN_POINTS:
         raise ShapeHandlesError(f"{source}: too few points to parse ({len(points)}, need at least {MIN_POINTS})")
     parsed = parse_surface(model, points, up, seed=seed, refine=settings,  # the model sees +Y up
-                           front=facing if front == "auto" else None)
+                           front=facing if front == "auto" else None, views=views)
     hs, note = parsed.handles, ""
+    if views > 1:
+        note = f"; best of {views} views: view {hs.meta['views']['chosen']}"
     if parsed.refined is not None:
         hs, summary = parsed.refined, parsed.refined.meta["refine"]
         before, after = summary["objective_before"], summary["objective_after"]
-        note = "; nothing to refine" if before is None else (
+        note += "; nothing to refine" if before is None else (
             f"; refined: objective {before:.4f} -> {after:.4f}, {len(summary['pruned'])} pruned")
     hs.meta["source"] = str(source)
     if name:
