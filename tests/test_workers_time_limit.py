@@ -3,6 +3,7 @@ that cannot raise (CI saw one land in hypothesis's gc callback, and the shape fi
 
 from __future__ import annotations
 
+import sys
 import time
 
 import pytest
@@ -29,11 +30,31 @@ def test_a_plain_overrun_raises():
             spin(1.0)
 
 
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+class Raiser:
+    def __del__(self) -> None:
+        raise ValueError("not ours")
+
+
 def test_an_alarm_swallowed_in_a_finaliser_still_fails_the_body():
     with pytest.raises(TimedOut):
         with time_limit(0.05):
             SlowFinaliser()  # dropped at once: the alarm fires inside its __del__ and is ignored there
+
+
+def test_a_swallowed_alarm_prints_nothing_and_other_unraisables_still_do():
+    seen: list = []
+    before = sys.unraisablehook
+    sys.unraisablehook = seen.append
+    try:
+        with pytest.raises(TimedOut):
+            with time_limit(0.05):
+                SlowFinaliser()
+        assert sys.unraisablehook == seen.append  # restored
+        with time_limit(5.0):
+            Raiser()  # not ours: it reaches the hook that was set
+    finally:
+        sys.unraisablehook = before
+    assert [type(u.exc_value) for u in seen] == [ValueError]
 
 
 def test_a_body_within_its_limit_is_left_alone():

@@ -13,6 +13,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -54,7 +55,8 @@ def time_limit(seconds: float | None) -> Iterator[None]:
     elsewhere, or without SIGALRM, there is no limit). Python takes the signal between bytecodes,
     so one long native call (a numba kernel) runs to its end before the shape stops. Where the
     signal lands in code that cannot raise (a ``__del__``, a ``gc`` callback: Python prints
-    "Exception ignored" and goes on), the body runs on, and ``TimedOut`` is raised when it ends.
+    "Exception ignored" and goes on), the body runs on, and ``TimedOut`` is raised when it ends;
+    meanwhile ``sys.unraisablehook`` drops such an ignored ``TimedOut`` instead of printing it.
     """
     if not seconds or not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
         yield
@@ -66,7 +68,14 @@ def time_limit(seconds: float | None) -> Iterator[None]:
         fired = True
         raise TimedOut(seconds)
 
+    hook = sys.unraisablehook
+
+    def on_unraisable(unraisable: Any) -> None:
+        if not isinstance(unraisable.exc_value, TimedOut):  # ours is raised again below; others as before
+            hook(unraisable)
+
     previous = signal.signal(signal.SIGALRM, on_alarm)
+    sys.unraisablehook = on_unraisable
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
         with inline_only():  # the limited work stays on this thread (threads.inline_only)
@@ -78,6 +87,7 @@ def time_limit(seconds: float | None) -> Iterator[None]:
             signal.setitimer(signal.ITIMER_REAL, 0)
         finally:
             signal.signal(signal.SIGALRM, previous)
+            sys.unraisablehook = hook
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
