@@ -49,7 +49,7 @@ def main(
         front: auto: turn SOURCE about its up axis so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces the way the model's training shapes did (a shipped model's card ``front``: +X for the COSEG-trained chair models; +Z for a checkpoint).
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
-        views: parse this many views of SOURCE (turned by even steps about +Y, each also mirrored across x = 0; 8: the quarter turns; at most 32) and keep the one whose handles fit SOURCE's points best (the --refine objective); more than 1 imports torch.
+        views: parse this many views of SOURCE (turned by even steps about +Y, each also mirrored across x = 0; 8: the quarter turns; at most 32) and keep the one whose handles fit SOURCE's points best (the --refine objective); for models trained turned and mirrored, as the shipped sphere-mesh ones are (16: +0.01 to +0.04 IoU, docs/models.md); more than 1 imports torch.
     """
     from shapehandles.cli.ahead import ahead
     from shapehandles.cli.guards import output_file
