@@ -193,6 +193,27 @@ def test_best_view_keeps_the_view_whose_mapped_back_handles_score_lowest(parsers
     np.testing.assert_array_equal(one.params, model.parse_points(pts, normalize=False).params)
 
 
+def test_best_view_of_parses_without_handles_is_the_first_view(parsers):
+    """Every view scores infinite when no handle exists: the input's own view (0) is kept."""
+    from shapehandles.apps.parse import best_view
+    from shapehandles.inference import load_checkpoint
+
+    model = load_checkpoint(parsers["sphere_triangle"], device="cpu")
+
+    class NoneExist:  # the real parser, its existences zeroed: a parse with no handle
+        handle_type = model.handle_type
+
+        def parse_points(self, points, **kw):
+            hs = model.parse_points(points, **kw)
+            hs.existence[:] = 0.0
+            return hs
+
+    pts = canonical_points("chair", 5)
+    best = best_view(NoneExist(), pts, 4, 0, RefineSettings())
+    assert best.meta["views"] == {"tried": 4, "chosen": 0, "objectives": [None] * 4}
+    np.testing.assert_array_equal(best.params, model.parse_points(pts, normalize=False).params)
+
+
 def test_parse_views_writes_the_chosen_view_and_a_bad_count_is_refused(parsers, tmp_path):
     import trimesh
 
