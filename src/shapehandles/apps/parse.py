@@ -54,13 +54,13 @@ def best_view(model, canonical: np.ndarray, views: int, seed: int, settings) -> 
     ht = model.handle_type
     objective = objective_on(ht, canonical, settings)
     best, chosen, scores = None, 0, []
-    for i, m in enumerate(view_maps(views)):
-        hs = model.parse_points(canonical @ m.T, seed=seed, normalize=False)
-        hs.params = np.asarray(ht.transform(hs.params, m.T, 1.0, np.zeros(3)), dtype=np.float64)
-        with torch_threads(1):  # small tensors, as in refine_handles
+    with torch_threads(1):  # small tensors, as in refine_handles
+        for i, m in enumerate(view_maps(views)):
+            hs = model.parse_points(canonical @ m.T, seed=seed, normalize=False)
+            hs.params = np.asarray(ht.transform(hs.params, m.T, 1.0, np.zeros(3)), dtype=np.float64)
             scores.append(objective(hs.params[hs.existence > EXISTS]))
-        if best is None or scores[i] < scores[chosen]:  # the first of equals (all infinite: no handles)
-            best, chosen = hs, i
+            if best is None or scores[i] < scores[chosen]:  # the first of equals (all infinite: no handles)
+                best, chosen = hs, i
     best.meta["views"] = {"tried": views, "chosen": chosen, "objectives": [v if np.isfinite(v) else None for v in scores]}
     return best
 
