@@ -50,7 +50,7 @@ TINY = dict(num_handles=8, latent_dim=64, hidden=64, num_points=128, batch_size=
 
 def train_tiny_vae(data: Path, out: Path, iterations: int = 15) -> Path:
     """A tiny cuboid VAE trained by the real loop on ``data``; returns its checkpoint file."""
-    from shapehandles.apps.latent import torch_threads
+    from shapehandles.threads import torch_threads
     from shapehandles.train import checkpoint as ckpt_io
     from shapehandles.train import preset, run
 

@@ -14,11 +14,11 @@ import pytest
 
 from _train_fixtures import make_dataset, train_tiny_vae
 from shapehandles import apps
-from shapehandles.apps.latent import torch_threads
 from shapehandles.editor.actions import ModelActions
 from shapehandles.editor.app import start_editor
 from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import HandleSet, load_handles, save_handles
+from shapehandles.threads import torch_threads
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     """A procedural dataset (real ``prepare``), a tiny VAE, parser and auto-encoder trained on it,
     a sphere-mesh dataset, a dataset whose test split holds one shape and one with a shape
     without handles."""
-    from shapehandles.apps.latent import torch_threads
+    from shapehandles.threads import torch_threads
     from shapehandles.train import preset, run
 
     d = tmp_path_factory.mktemp("evs")

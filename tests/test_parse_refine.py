@@ -23,7 +23,7 @@ SPHERES = [[[0.1, 0.1, 0.1, -0.5, 0, 0, 0.5, 0, 0, 0, 0.5, 0]], [[0.2, 0.1, 0.1,
 @pytest.fixture(scope="module")
 def parsers(tmp_path_factory) -> dict[str, Path]:
     """Barely trained parsers (3 iterations), so their parses are rough and leave room to refine."""
-    from shapehandles.apps.latent import torch_threads
+    from shapehandles.threads import torch_threads
     from shapehandles.train import preset, run
 
     d = tmp_path_factory.mktemp("refine")

@@ -67,8 +67,8 @@ def write_off(path: Path, v: np.ndarray, f: np.ndarray) -> Path:
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory) -> dict[str, Path]:
     """Runs of two tiny parsers, shipped by the script into ``models/``; a VAE; a procedural chair."""
-    from shapehandles.apps.latent import torch_threads
     from shapehandles.pretrained.ship import ship
+    from shapehandles.threads import torch_threads
     from shapehandles.train import preset
     from shapehandles.train import run as train
 

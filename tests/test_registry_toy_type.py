@@ -97,7 +97,7 @@ def test_registered_and_unregistered(balls):
 
 def test_prepare_free_training(balls, tmp_path):
     """A tiny auto-encoder trains on a prepared-format folder of ball sets, through the real loop."""
-    from shapehandles.apps.latent import torch_threads
+    from shapehandles.threads import torch_threads
     from shapehandles.train import preset, run
 
     shapes = tmp_path / "data" / "shapes"

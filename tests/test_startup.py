@@ -1,5 +1,5 @@
 """Start-up: ``info``, ``export``, ``orient``, a plain ``parse``, ``--help`` and every ``COMMAND --help``
-never import torch (issues #13, #17).
+never import torch (issues #13, #17); ``parse --refine`` imports torch but neither trimesh nor numba.
 
 Each command runs in a fresh interpreter, which then reports whether ``torch`` was imported: the
 hard test. Wall times depend on the machine's load, so they are only printed (``pytest -s``).
@@ -19,7 +19,7 @@ import pytest
 from shapehandles.cli.main import available_commands
 from shapehandles.handle_file import Frame, HandleSet, save_handles
 
-# Runs the CLI in-process, then prints whether torch got imported (the last line of stdout).
+# Runs the CLI in-process, then prints which of the slow imports it made (the last line of stdout).
 _PROBE = """
 import json, sys
 from shapehandles.cli.main import main
@@ -28,7 +28,7 @@ try:
     code = 0
 except SystemExit as e:
     code = e.code or 0
-print(json.dumps({"code": code, "torch": "torch" in sys.modules}))
+print(json.dumps({"code": code, "imported": [m for m in ("numba", "torch", "trimesh") if m in sys.modules]}))
 """
 
 
@@ -65,7 +65,7 @@ def _commands():
 def test_help_does_not_import_torch(argv):
     result, wall = _probe(*argv)
     print(f"{' '.join(argv)}: {wall:.2f} s")
-    assert result == {"code": 0, "torch": False}
+    assert result["code"] == 0 and "torch" not in result["imported"]
 
 
 @pytest.mark.parametrize("kind", ["cuboid", "sphere_triangle", "superquadric"])
@@ -74,7 +74,7 @@ def test_info_and_export_do_not_import_torch(tmp_path, kind):
     for argv in (["info", path], ["info", path, "--json-output"], ["export", path, "-o", tmp_path / "x.glb"]):
         result, wall = _probe(*argv)
         print(f"{argv[0]} {kind}: {wall:.2f} s")
-        assert result == {"code": 0, "torch": False}, argv
+        assert result["code"] == 0 and "torch" not in result["imported"], argv
     assert (tmp_path / "x.glb").stat().st_size > 0
 
 
@@ -92,5 +92,20 @@ def test_a_plain_parse_and_orient_do_not_import_torch(tmp_path, handles):
                  ["orient", mesh]):
         result, wall = _probe(*argv)
         print(f"{argv[0]} {handles}: {wall:.2f} s")
-        assert result == {"code": 0, "torch": False}, argv
+        assert result["code"] == 0 and "torch" not in result["imported"], argv
     assert json.loads((tmp_path / "c.json").read_text())["meta"]["model"] == f"chair-{handles.replace('_', '')}"
+
+
+def test_a_refined_sphere_mesh_parse_skips_trimesh_and_numba(tmp_path):
+    """``parse --refine`` needs torch, but not trimesh (the icosphere of the sphere-triangles'
+    meshes is in-house) nor numba (the set losses): 0.8 s of its 5 s budget on this CPU."""
+    from shapehandles.data.procedural import generate
+
+    s = generate("chair", 3)
+    mesh = tmp_path / "chair.obj"
+    mesh.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in s.vertices) + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in s.faces))
+    out = tmp_path / "c.json"
+    result, wall = _probe("parse", mesh, "-o", out, "--category", "chair", "--handles", "sphere_mesh", "--refine")
+    print(f"parse --refine sphere_mesh: {wall:.2f} s")
+    assert result == {"code": 0, "imported": ["torch"]}
+    assert "refine" in json.loads(out.read_text())["meta"]

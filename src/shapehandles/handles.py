@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shapehandles.edit_layout import BoxEdit, EditLayout, Scalar, SpheresEdit
+from shapehandles.icosphere import icosphere
 from shapehandles.kernels import cuboid as _cuboid
 from shapehandles.kernels import sphere_triangle as _st
 from shapehandles.kernels import superquadric as _sq
@@ -254,17 +255,10 @@ CUBOID = register(
 # --- sphere-triangles ------------------------------------------------------------------
 
 
-@lru_cache(maxsize=4)
-def _unit_sphere_points(subdivisions: int = 2) -> np.ndarray:
-    import trimesh
-
-    return np.asarray(trimesh.creation.icosphere(subdivisions=subdivisions).vertices)
-
-
 def sphere_triangle_points(params: np.ndarray, subdivisions: int = 2, min_radius: float = 0.0) -> np.ndarray:
     """Points on the three spheres whose convex hull is :func:`sphere_triangle_mesh`."""
     r, c = params[0:3], params[3:12].reshape(3, 3)
-    s = _unit_sphere_points(subdivisions)
+    s = icosphere(subdivisions)[0]
     return np.concatenate([c[i] + max(r[i], min_radius) * s for i in range(3)])
 
 

@@ -46,6 +46,23 @@ def threads_for(processes: int = 1) -> int:
     return max(1, available_cores() // max(1, processes))
 
 
+@contextmanager
+def torch_threads(n: int = 1) -> Iterator[None]:
+    """Run torch on ``n`` threads inside the block (``0``: unchanged), then restore the setting.
+
+    The setting is process-wide: another thread running torch meanwhile shares it. (Here rather
+    than beside the models, so that torch-only callers such as ``parse --refine`` need not import them.)"""
+    import torch
+
+    before = torch.get_num_threads()
+    if n > 0:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
 _POOL_NAME = "shapehandles-rows"

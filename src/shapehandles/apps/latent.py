@@ -9,9 +9,8 @@ computed (:func:`torch.autograd.grad` w.r.t. ``z`` alone).
 
 from __future__ import annotations
 
-import contextlib
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +23,7 @@ from shapehandles.errors import ShapeHandlesError
 from shapehandles.handle_file import EXISTS, HandleSet
 from shapehandles.handles import get_handle_type
 from shapehandles.kernels.similarity import pairwise_sq_dist, probe_grid
+from shapehandles.threads import torch_threads
 
 GENERATIVE_KINDS = ("vae", "autoencoder")
 
@@ -115,20 +115,6 @@ class Coverage:
         emb = losses.embed(params, self.probes, self.handle_type)
         dist = pairwise_sq_dist(emb, self.target_embedding.expand(len(z), -1, -1))
         return params, existence, dist, per_set_coverage(dist, existence)
-
-
-@contextlib.contextmanager
-def torch_threads(n: int = 1) -> Iterator[None]:
-    """Run torch on ``n`` threads inside the block (``0``: unchanged), then restore the setting.
-
-    The setting is process-wide: another thread running torch meanwhile shares it."""
-    before = torch.get_num_threads()
-    if n > 0:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def optimise(

@@ -47,9 +47,9 @@ def best_view(model, canonical: np.ndarray, views: int, seed: int, settings) -> 
     """The parse of canonical points ``(P, 3)`` under each of the first ``views`` maps, mapped
     back, whose existing handles score lowest on the refinement objective of ``settings`` (a
     :class:`~shapehandles.apps.refine.RefineSettings`); ``meta.views`` records each view's score."""
-    from shapehandles.apps.latent import torch_threads
     from shapehandles.apps.refine import objective_on
     from shapehandles.handle_file import EXISTS
+    from shapehandles.threads import torch_threads
 
     ht = model.handle_type
     objective = objective_on(ht, canonical, settings)

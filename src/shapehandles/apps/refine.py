@@ -25,10 +25,10 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from shapehandles.apps.latent import torch_threads
 from shapehandles.fitting.refine import adam_steps
 from shapehandles.handle_file import EXISTS, HandleSet
 from shapehandles.handles import HandleType, get_handle_type
+from shapehandles.threads import torch_threads
 
 
 @dataclass(frozen=True)

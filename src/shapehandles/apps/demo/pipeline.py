@@ -42,7 +42,6 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
     """The VAE trains in a child process (:mod:`.background`) while the parser trains here, half the cores each."""
     from shapehandles import threads
     from shapehandles.apps.demo.background import background_training, has_checkpoint
-    from shapehandles.apps.latent import torch_threads
     from shapehandles.train import preset, run
 
     common = {"data": data, "seed": cfg.seed, "device": cfg.device}
@@ -55,7 +54,7 @@ def train_models(cfg: DemoConfig, sched: Schedule, data: Path, out: Path) -> tup
     say(f"2/6 training a cuboid VAE ({sched.vae_iterations} it/stage, alternating) in the background "
         f"and a cuboid parser ({sched.parser_iterations} it/stage, {sched.parser_points} points) here")
     with background_training(vae_cfg, threads.threads_for(2)) as vae:
-        with torch_threads(threads.threads_for(2)):
+        with threads.torch_threads(threads.threads_for(2)):
             run(parser_cfg, progress=True, resume=has_checkpoint(parser_cfg.out))
         if vae.running():
             say("    parser done; waiting for the VAE (progress: " + str(vae_cfg.out / "metrics.jsonl") + ")")

@@ -15,23 +15,14 @@ inside another handle (exact signed distance, numba port of
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 from numba import njit
 
+from shapehandles.icosphere import icosphere
 from shapehandles.threads import map_rows, threads_for
 
 
 SKELETON_SAMPLES = 32
-
-
-@lru_cache(maxsize=4)
-def _icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
-
-    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
-    return np.asarray(ico.vertices, dtype=np.float64), np.asarray(ico.faces, dtype=np.int64)
 
 
 def split_params(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -45,7 +36,7 @@ def hull_meshes(params: np.ndarray, subdivisions: int = 2) -> tuple[np.ndarray, 
 
     Returns ``vertices (K * U, 3)``, outward ``faces (K * T, 3)`` and the handle of each face ``(K * T,)``.
     """
-    U, T = _icosphere(subdivisions)
+    U, T = icosphere(subdivisions)
     r, c = split_params(params)
     r = np.maximum(r, 0.0)
     k = len(r)
