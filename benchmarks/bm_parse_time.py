@@ -7,9 +7,10 @@ The baseline (``--baseline REV``, a git worktree) and this tree take turns row b
 rotating order, so that a machine whose speed drifts slows them alike; the handle files of the
 two must be equal (apart from the checkpoint's path, and float32 rounding: :data:`TOLERANCE`), which is
 checked. ``--refine`` runs of this tree follow. ``import torch`` alone is timed too: what a plain
-parse no longer pays (the network runs in numpy).
+parse no longer pays (the network runs in numpy). With ``--refine`` the variants are compared on
+``parse --refine`` instead (results in ``parse_time_refine.md``).
 
-    python benchmarks/bm_parse_time.py --baseline REV [--rounds 3] [--out FILE]
+    python benchmarks/bm_parse_time.py --baseline REV [--rounds 3] [--refine] [--out FILE]
 """
 
 from __future__ import annotations
@@ -75,8 +76,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", required=True, help="git revision to compare against (checked out in a worktree)")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks/results/parse_time.md")
+    ap.add_argument("--refine", action="store_true", help="compare the variants on parse --refine")
+    ap.add_argument("--out", type=Path, default=None, help="default: benchmarks/results/parse_time[_refine].md")
     args = ap.parse_args()
+    out = args.out or REPO / f"benchmarks/results/parse_time{'_refine' if args.refine else ''}.md"
+    flag = " --refine" if args.refine else ""
     root = data_root()
     missing = [r[0] for r in ROWS if not (root / r[0]).is_file()]
     if missing:
@@ -93,42 +97,45 @@ def main() -> None:
             for r, (mesh, cat, handles) in enumerate(ROWS):
                 order = variants if (r + rnd) % 2 == 0 else variants[::-1]
                 for v in order:
-                    walls[v, r].append(timed(parse_cmd(root / mesh, cat, handles, outs[v]), srcs[v]))
+                    walls[v, r].append(timed(parse_cmd(root / mesh, cat, handles, outs[v], args.refine), srcs[v]))
                 worst = max(worst, difference(outs[variants[0]], outs[variants[1]]))
                 if worst > TOLERANCE:
                     mismatched.add(r)
                 torch_import.append(timed([sys.executable, "-c", "import torch"], srcs[variants[1]]))
                 load.append(os.getloadavg()[0])
             print(f"round {rnd + 1}/{args.rounds} done", file=sys.stderr)
-        for r, (mesh, cat, handles) in enumerate(ROWS):
+        for r, (mesh, cat, handles) in enumerate(ROWS if not args.refine else ()):
             refined[r] = min(timed(parse_cmd(root / mesh, cat, handles, Path(tmp) / "r.json", refine=True), srcs[variants[1]])
                              for _ in range(max(1, args.rounds - 1)))
 
     def med(v: str, r: int) -> float:
         return statistics.median(walls[v, r])
 
+    extra = not args.refine  # the plain comparison adds this tree's --refine column
     lines = [
-        "# `shapehandles parse` with each shipped model, cold, against a baseline in the same run",
+        f"# `shapehandles parse{flag}` with each shipped model, cold, against a baseline in the same run",
         "",
-        f"Command: `python benchmarks/bm_parse_time.py --baseline {args.baseline} --rounds {args.rounds}` "
+        f"Command: `python benchmarks/bm_parse_time.py --baseline {args.baseline} --rounds {args.rounds}{flag}` "
         f"({baseline.describe()}).  ",
         f"Machine: {os.uname().machine}, {len(os.sched_getaffinity(0))} cores; load average {min(load):.2f}-{max(load):.2f} "
         f"while it ran. `import torch` alone: median {statistics.median(torch_import):.2f} s "
         f"({min(torch_import):.2f}-{max(torch_import):.2f}).  ",
-        "Each cell: the median wall time of fresh `shapehandles parse MESH --category C --handles H --up auto -o OUT.json` "
-        f"processes ({args.rounds} rounds, the variants in turn); `--refine`: this tree, the best of "
-        f"{max(1, args.rounds - 1)}. The issue's budget: 2 s, 5 s with `--refine`.  ",
+        "Each cell: the median wall time of fresh `shapehandles parse MESH --category C --handles H --up auto -o OUT.json"
+        f"{flag}` processes ({args.rounds} rounds, the variants in turn)"
+        + (f"; `--refine`: this tree, the best of {max(1, args.rounds - 1)}" if extra else "")
+        + ". The issue's budget: 2 s, 5 s with `--refine`.  ",
         f"Handle files equal across the variants (parameters and existence within {TOLERANCE:g}): "
         f"{'yes' if not mismatched else 'NO: ' + ', '.join(ROWS[r][0] for r in sorted(mismatched))}; largest difference {worst:.1e}.",
         "",
-        f"| mesh | model | {variants[0]} | this tree | ratio | this tree, `--refine` |",
-        "|---|---|---:|---:|---:|---:|",
+        f"| mesh | model | {variants[0]} | this tree | ratio |" + (" this tree, `--refine` |" if extra else ""),
+        "|---|---|---:|---:|---:|" + ("---:|" if extra else ""),
         *(f"| `{mesh}` | {cat}-{handles.replace('_', '')} | {med(variants[0], r):.2f} s | {med(variants[1], r):.2f} s | "
-          f"{med(variants[0], r) / med(variants[1], r):.2f}x | {refined[r]:.2f} s |" for r, (mesh, cat, handles) in enumerate(ROWS)),
+          f"{med(variants[0], r) / med(variants[1], r):.2f}x |" + (f" {refined[r]:.2f} s |" if extra else "")
+          for r, (mesh, cat, handles) in enumerate(ROWS)),
         "",
     ]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic.write_text(args.out, "\n".join(lines))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out, "\n".join(lines))
     print("\n".join(lines))
     if mismatched:
         sys.exit(1)
