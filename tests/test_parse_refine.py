@@ -44,22 +44,24 @@ def canonical_points(category: str, seed: int) -> np.ndarray:
     return normalise(sample_surface(s.vertices, s.faces, 4000, seed))[0]
 
 
+@pytest.mark.parametrize("revive", [True, False])
 @pytest.mark.parametrize("kind", ["cuboid", "sphere_triangle"])
-def test_refine_never_ends_worse_and_reports_its_objective_honestly(parsers, kind):
+def test_refine_never_ends_worse_and_reports_its_objective_honestly(parsers, kind, revive):
     from shapehandles.inference import load_checkpoint
 
     model = load_checkpoint(parsers[kind])
     for category, seed in (("chair", 1), ("airplane", 2), ("animal", 3)):
         pts = canonical_points(category, seed)
         hs = model.parse_points(pts, normalize=False)
-        out, s = refine_handles(hs, pts, RefineSettings(steps=30))
+        out, s = refine_handles(hs, pts, RefineSettings(steps=30, revive=revive))
         assert s["objective_after"] <= s["objective_before"], (category, s)
         objective = Objective(get_handle_type(kind), _subset(pts), 64, 0)
         assert objective(out.params[out.existence > 0.5]) == pytest.approx(s["objective_after"], rel=1e-6)
         assert objective(hs.params[hs.existence > 0.5]) == pytest.approx(s["objective_before"], rel=1e-6)
         kept = np.flatnonzero(hs.existence > 0.5)
         assert set(s["pruned"]) <= set(kept.tolist())  # only parsed handles go, and each is named
-        assert (out.existence > 0.5).sum() == len(kept) - len(s["pruned"]) >= 1
+        assert not set(s["revived"]) & set(kept.tolist()) and (revive or s["revived"] == [])
+        assert (out.existence > 0.5).sum() == len(kept) - len(s["pruned"]) + len(s["revived"]) >= 1
         lo, hi = get_handle_type(kind).boxes(out.params[out.existence > 0.5]).transpose(1, 0, 2)
         assert lo.min() > -2 and hi.max() < 2  # no handle explodes
 
@@ -70,13 +72,32 @@ def _subset(pts: np.ndarray) -> np.ndarray:
     return pts[np.random.default_rng(0).choice(len(pts), n, replace=False)] if len(pts) > n else pts
 
 
+@pytest.mark.parametrize("revive", [True, False])
+def test_a_switched_off_handle_comes_back_where_the_others_miss_points(revive):
+    """Points on two boxes, the parse keeps only the first: reviving the second (switched off, in
+    place) covers the rest; without ``revive`` it stays off."""
+    from shapehandles.handle_file import HandleSet
+
+    ht = get_handle_type("cuboid")
+    rot = [1.0, 0, 0, 0, 1, 0]
+    params = np.array([[-0.4, 0, 0, 0.2, 0.3, 0.2, *rot], [0.4, 0, 0, 0.2, 0.2, 0.3, *rot]])
+    pts = np.concatenate([ht.sample_surface(p, 1500, seed=k) for k, p in enumerate(params)])
+    hs = HandleSet("cuboid", params, np.array([0.9, 0.1]))
+    out, s = refine_handles(hs, pts, RefineSettings(steps=5, revive=revive))
+    if revive:
+        assert s["revived"] == [1] and s["pruned"] == [] and out.existence[1] == 1.0
+        assert s["objective_after"] < 0.2 * s["objective_before"]
+    else:
+        assert s["revived"] == [] and out.existence[1] == 0.1
+
+
 def test_a_refinement_that_would_be_worse_keeps_the_parse(parsers):
     from shapehandles.inference import load_checkpoint
 
     pts = canonical_points("chair", 4)
     hs = load_checkpoint(parsers["cuboid"]).parse_points(pts, normalize=False)
     out, s = refine_handles(hs, pts, RefineSettings(steps=15, lr=3.0))  # steps far too large: it diverges
-    assert s["objective_after"] == s["objective_before"] and s["pruned"] == []
+    assert s["objective_after"] == s["objective_before"] and s["pruned"] == s["revived"] == []
     assert np.array_equal(out.params, hs.params) and np.array_equal(out.existence, hs.existence)
 
 
@@ -121,7 +142,9 @@ def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(par
     assert meta["steps"] == 20 and meta["objective_after"] <= meta["objective_before"]
     assert "refined: objective" in proc.stdout
     assert proc.stdout.strip().splitlines()[-1] == "dynamo: False"  # torch.optim's 1 s import is not paid
-    for flags, needle in ((["--refine", "--steps", "0"], "--steps must be at least 1"), (["--steps", "20"], "--steps needs --refine")):
+    assert f"{len(meta['pruned'])} pruned, {len(meta['revived'])} revived" in proc.stdout
+    for flags, needle in ((["--refine", "--steps", "0"], "--steps must be at least 1"), (["--steps", "20"], "--steps needs --refine"),
+                          (["--no-revive"], "--no-revive needs --refine")):
         bad = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], *flags, "-o", tmp_path / "x.json")
         assert_clean_failure(bad, needle)
         assert bad.returncode == 2 and not (tmp_path / "x.json").exists()

@@ -9,12 +9,16 @@ handles ``H`` (the existence terms: only handles with existence > 0.5 count, as 
 * precision: the mean over each handle's surface samples (``HandleType.sample_surface``, seeded)
   of the distance to the nearest point of ``X``, averaged over the handles.
 
-Handles whose removal lowers the objective are pruned first (smallest first), so that fewer are
-optimised. Adam (``fitting.refine.adam_steps``, in the type's free variables) then minimises
+The candidates are all ``N`` handles the parser predicted: the existing ones and, with ``revive``
+(the default), the ones it switched off, whose parameters it predicts all the same. Candidates
+whose removal lowers the objective are pruned first (smallest first), so that fewer are
+optimised; a switched-off handle therefore comes back only where it covers input points that
+the existing ones leave uncovered. Adam (``fitting.refine.adam_steps``, in the type's free variables) then minimises
 coverage plus a surrogate of precision: every few steps each handle's samples are matched to
 their nearest input points, and ``|d_h(x)|`` at those points pulls the handle's surface onto them.
-A second pruning follows. Pruned handles get existence 0 and are listed in the summary; the
-result is kept only if its objective is below the parse's: refinement never makes it worse.
+A second pruning follows. Pruned handles get existence 0, revived ones 1, both listed in the
+summary; the result is kept only if its objective is below the parse's (its existing handles'):
+refinement never makes it worse.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ class RefineSettings:
     samples: int = 64  # surface samples per handle for precision
     rematch_every: int = 20  # steps between re-matching the handles' samples to input points
     seed: int = 0
+    revive: bool = True  # the parser's switched-off handles are candidates too (docs/models.md)
 
 
 class Objective:
@@ -74,7 +79,7 @@ class Objective:
 def refine_handles(hs: HandleSet, points: np.ndarray, settings: RefineSettings = RefineSettings()) -> tuple[HandleSet, dict]:
     """``hs`` (canonical frame) refined against canonical ``points (P, 3)``, and a summary:
     ``objective_before``, ``objective_after`` (None when no handle exists), ``steps``, ``pruned``
-    (indices into ``hs`` whose existence became 0)."""
+    (indices into ``hs`` whose existence became 0) and ``revived`` (those whose existence became 1)."""
     with torch_threads(1):  # small tensors; a second thread only adds synchronisation (40x slower on a busy CPU)
         return _refine(hs, points, settings)
 
@@ -93,20 +98,26 @@ def _refine(hs: HandleSet, points: np.ndarray, settings: RefineSettings) -> tupl
     alive = np.flatnonzero(hs.existence > EXISTS)
     out = HandleSet(hs.type, hs.params.copy(), hs.existence.copy(), frame=hs.frame, meta=dict(hs.meta))
     if not len(alive):
-        return out, {"objective_before": None, "objective_after": None, "steps": 0, "pruned": []}
+        return out, {"objective_before": None, "objective_after": None, "steps": 0, "pruned": [], "revived": []}
     before = objective(hs.params[alive])
-    rows = alive[_prune(objective, hs.params[alive])]  # what only adds error goes first: fewer to optimise
+    candidates = np.arange(len(hs.params)) if settings.revive else alive
+    rows = candidates[_prune(objective, hs.params[candidates])]  # what only adds error goes first: fewer to optimise
     params = _optimise(objective, hs.params[rows], settings) if settings.steps else hs.params[rows]
     keep = _prune(objective, params)
     after = objective(params[keep])  # afresh: each handle's samples are seeded by its place in the set
     pruned: list[int] = []
+    revived: list[int] = []
     if after < before:
         out.params[rows] = params
-        pruned = sorted(set(alive.tolist()) - set(rows[keep].tolist()))
+        kept = set(rows[keep].tolist())
+        pruned = sorted(set(alive.tolist()) - kept)
+        revived = sorted(kept - set(alive.tolist()))
         out.existence[pruned] = 0.0
+        out.existence[revived] = 1.0
     else:
         after = before
-    summary = {"objective_before": before, "objective_after": after, "steps": settings.steps, "pruned": pruned}
+    summary = {"objective_before": before, "objective_after": after, "steps": settings.steps, "pruned": pruned,
+               "revived": revived}
     return out, summary
 
 

@@ -33,6 +33,7 @@ def main(
     front: Literal["keep", "auto"] = "keep",
     refine: bool = False,
     steps: int | None = None,
+    revive: bool = True,
     views: int = 1,
 ) -> None:
     """Parse ``source`` with ``checkpoint`` (or a shipped model) and write the handles to ``out``.
@@ -49,6 +50,7 @@ def main(
         front: auto: turn SOURCE about its up axis so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces the way the model's training shapes did (a shipped model's card ``front``: +X for the COSEG-trained chair models; +Z for a checkpoint).
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
+        revive: with --refine, the handles the parser switched off are candidates too, and come back where they fit points the others miss (+0.01 to +0.08 IoU on 5 of the 6 shipped models, -0.01 on airplanes; docs/models.md); --no-revive refines the parsed handles only.
         views: parse this many views of SOURCE (turned by even steps about +Y, each also mirrored across x = 0; 8: the quarter turns; at most 32) and keep the one whose handles fit SOURCE's points best (the --refine objective); for models trained turned and mirrored, as the shipped sphere-mesh ones are (16: +0.01 to +0.04 IoU, docs/models.md); more than 1 imports torch.
     """
     from shapehandles.cli.ahead import ahead
@@ -59,6 +61,8 @@ def main(
     output_file(out, (".json",), inputs=(source, checkpoint))
     if steps is not None and (steps < 1 or not refine):
         raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
+    if not revive and not refine:
+        raise ShapeHandlesError("--no-revive needs --refine")
     from shapehandles.apps.parse import MAX_VIEWS
 
     if not 1 <= views <= MAX_VIEWS:
@@ -69,7 +73,7 @@ def main(
         if refine:  # the refinement's module imports torch: it loads while the mesh is read, too
             from shapehandles.apps.refine import RefineSettings
 
-            settings = RefineSettings(seed=seed) if steps is None else RefineSettings(steps=steps, seed=seed)
+            settings = RefineSettings(seed=seed, revive=revive, **({} if steps is None else {"steps": steps}))
         points = pending.result()
     from shapehandles.apps.parse import parse_surface
     from shapehandles.handle_file import save_handles
@@ -86,7 +90,8 @@ def main(
         hs, summary = parsed.refined, parsed.refined.meta["refine"]
         before, after = summary["objective_before"], summary["objective_after"]
         note += "; nothing to refine" if before is None else (
-            f"; refined: objective {before:.4f} -> {after:.4f}, {len(summary['pruned'])} pruned")
+            f"; refined: objective {before:.4f} -> {after:.4f}, {len(summary['pruned'])} pruned, "
+            f"{len(summary['revived'])} revived")
     hs.meta["source"] = str(source)
     if name:
         hs.meta["model"] = name
