@@ -82,7 +82,7 @@ def turned(points: np.ndarray, record: Path, up: str) -> np.ndarray:
 
 
 def parse_all(model, shapes, work: Path, steps: int, up: str, front: str | None = None, views: int = 1,
-              revive: bool = True) -> dict[str, float]:
+              revive: bool = False) -> dict[str, float]:
     """Write the plain and the refined parse of every mesh; seconds per shape of each step."""
     from shapehandles.apps.parse import parse_surface
     from shapehandles.apps.refine import RefineSettings
@@ -131,7 +131,7 @@ def main() -> None:
                     help="with --checkpoint: the front its training shapes faced (a shipped model's card says)")
     ap.add_argument("--steps", type=int, default=None, help="refine steps (default: parse --refine's)")
     ap.add_argument("--views", type=int, default=1, help="views parsed per mesh, the best kept (parse --views)")
-    ap.add_argument("--no-revive", action="store_true", help="refine the parsed handles only (parse --refine --no-revive)")
+    ap.add_argument("--revive", action="store_true", help="refine with the switched-off handles as candidates too (parse --refine --revive)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/table1"))
     args = ap.parse_args()
     from shapehandles.apps.refine import RefineSettings
@@ -152,7 +152,7 @@ def main() -> None:
         (work / "gt" / f"{stem}{mesh.suffix}").symlink_to(mesh.absolute())
         shutil.copyfile(f, work / "supervision" / f"{stem}.json")
     seconds = parse_all(model, shapes, work, steps, args.up, facing if args.front == "auto" else None,
-                        args.views, not args.no_revive)
+                        args.views, args.revive)
     scores = {name: evaluate(work / name, work / "gt") for name in ("parse", "refine", "supervision")}
     category = "/".join(sorted({str(load_handles(f).meta.get("category", "?")) for _, f, _ in shapes}))
     write_section(label, args, category, model.handle_type.name, steps, scores, seconds, len(shapes))
@@ -162,19 +162,19 @@ def write_section(label, args, category, handle_type, steps, scores, seconds, n)
     sup = scores["supervision"]["iou"]
     names = " + ".join(f"`{d.name}`" for d in args.data)
     turn = ("" if args.up == "record" else f", parsed with --up {args.up}") + ("" if args.front == "keep" else " --front auto") + (
-        "" if args.views == 1 else f", best of {args.views} views") + (", refined without revive" if args.no_revive else "")
+        "" if args.views == 1 else f", best of {args.views} views") + (", refined with --revive" if args.revive else "")
     head = f"## {category}, {handle_type}: {label} on {names} ({args.split}, {n} meshes{turn})"
     flags = "".join(f" --{k} {getattr(args, k)}" for k, default in (("split", "test"), ("up", "record"), ("front", "keep"), ("facing", "z"), ("views", 1))
                     if getattr(args, k) != default)
     lines = [head, "",
              f"`.venv/bin/python benchmarks/exp_table1.py --data {' '.join(map(str, args.data))} "
              f"{'--model ' + args.model if args.model else '--checkpoint ' + str(args.checkpoint)}{flags}"
-             f"{' --no-revive' if args.no_revive else ''}` ({machine()},"
+             f"{' --revive' if args.revive else ''}` ({machine()},"
              f" load {os.getloadavg()[0]:.1f}). Protocol v1 against the meshes; Chamfer-L1 in the canonical frame"
              " (radius 1).", "",
              "| | IoU | Chamfer-L1 | F-score@0.02 | handles | s / shape | IoU / supervision's |",
              "|---|---|---|---|---|---|---|"]
-    for name, text, sec in (("parse", "parse", seconds["parse"]), ("refine", f"parse --refine{' --no-revive' if args.no_revive else ''} ({steps} steps)",
+    for name, text, sec in (("parse", "parse", seconds["parse"]), ("refine", f"parse --refine{' --revive' if args.revive else ''} ({steps} steps)",
                             seconds["parse"] + seconds["refine"]), ("supervision", "its supervision", None)):
         s = scores[name]
         lines.append(f"| {text} | {s['iou']:.3f} | {s['chamfer_l1']:.4f} | {s['fscore']:.3f} | {s['handles']:.1f}"

@@ -135,7 +135,7 @@ def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(par
     mesh = tmp_path / "table.obj"
     trimesh.Trimesh(s.vertices, s.faces, process=False).export(mesh)
     out = tmp_path / "refined.json"
-    argv = ["parse", str(mesh), "--checkpoint", str(parsers["cuboid"]), "--refine", "--steps", "20", "-o", str(out)]
+    argv = ["parse", str(mesh), "--checkpoint", str(parsers["cuboid"]), "--refine", "--revive", "--steps", "20", "-o", str(out)]
     proc = subprocess.run([sys.executable, "-c", _PROBE, *argv], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     meta = json.loads(out.read_text())["meta"]["refine"]
@@ -144,7 +144,7 @@ def test_parse_refine_on_a_mesh_writes_the_summary_and_bad_steps_are_refused(par
     assert proc.stdout.strip().splitlines()[-1] == "dynamo: False"  # torch.optim's 1 s import is not paid
     assert f"{len(meta['pruned'])} pruned, {len(meta['revived'])} revived" in proc.stdout
     for flags, needle in ((["--refine", "--steps", "0"], "--steps must be at least 1"), (["--steps", "20"], "--steps needs --refine"),
-                          (["--no-revive"], "--no-revive needs --refine")):
+                          (["--revive"], "--revive needs --refine")):
         bad = run_cli("parse", mesh, "--checkpoint", parsers["cuboid"], *flags, "-o", tmp_path / "x.json")
         assert_clean_failure(bad, needle)
         assert bad.returncode == 2 and not (tmp_path / "x.json").exists()

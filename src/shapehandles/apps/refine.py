@@ -9,8 +9,8 @@ handles ``H`` (the existence terms: only handles with existence > 0.5 count, as 
 * precision: the mean over each handle's surface samples (``HandleType.sample_surface``, seeded)
   of the distance to the nearest point of ``X``, averaged over the handles.
 
-The candidates are all ``N`` handles the parser predicted: the existing ones and, with ``revive``
-(the default), the ones it switched off, whose parameters it predicts all the same. Candidates
+The candidates are the existing handles and, with ``revive`` (``parse --refine --revive``), the
+ones the parser switched off, whose parameters it predicts all the same. Candidates
 whose removal lowers the objective are pruned first (smallest first), so that fewer are
 optimised; a switched-off handle therefore comes back only where it covers input points that
 the existing ones leave uncovered. Adam (``fitting.refine.adam_steps``, in the type's free variables) then minimises
@@ -45,7 +45,7 @@ class RefineSettings:
     samples: int = 64  # surface samples per handle for precision
     rematch_every: int = 20  # steps between re-matching the handles' samples to input points
     seed: int = 0
-    revive: bool = True  # the parser's switched-off handles are candidates too (docs/models.md)
+    revive: bool = False  # the parser's switched-off handles are candidates too (docs/models.md)
 
 
 class Objective:

@@ -33,7 +33,7 @@ def main(
     front: Literal["keep", "auto"] = "keep",
     refine: bool = False,
     steps: int | None = None,
-    revive: bool = True,
+    revive: bool = False,
     views: int = 1,
 ) -> None:
     """Parse ``source`` with ``checkpoint`` (or a shipped model) and write the handles to ``out``.
@@ -50,7 +50,7 @@ def main(
         front: auto: turn SOURCE about its up axis so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces the way the model's training shapes did (a shipped model's card ``front``: +X for the COSEG-trained chair models; +Z for a checkpoint).
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
-        revive: with --refine, the handles the parser switched off are candidates too, and come back where they fit points the others miss (+0.01 to +0.08 IoU on 5 of the 6 shipped models, -0.01 on airplanes; docs/models.md); --no-revive refines the parsed handles only.
+        revive: with --refine, the handles the parser switched off are candidates too, and come back where they fit points the others miss (+0.01 to +0.08 IoU on 5 of the 6 shipped models, -0.01 on airplanes; more handles, and 0.3-1.7 s more; docs/models.md).
         views: parse this many views of SOURCE (turned by even steps about +Y, each also mirrored across x = 0; 8: the quarter turns; at most 32) and keep the one whose handles fit SOURCE's points best (the --refine objective); for models trained turned and mirrored, as the shipped sphere-mesh ones are (16: +0.01 to +0.04 IoU, docs/models.md); more than 1 imports torch.
     """
     from shapehandles.cli.ahead import ahead
@@ -61,8 +61,8 @@ def main(
     output_file(out, (".json",), inputs=(source, checkpoint))
     if steps is not None and (steps < 1 or not refine):
         raise ShapeHandlesError(f"--steps must be at least 1, got {steps}" if refine else "--steps needs --refine")
-    if not revive and not refine:
-        raise ShapeHandlesError("--no-revive needs --refine")
+    if revive and not refine:
+        raise ShapeHandlesError("--revive needs --refine")
     from shapehandles.apps.parse import MAX_VIEWS
 
     if not 1 <= views <= MAX_VIEWS:
