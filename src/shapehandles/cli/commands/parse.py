@@ -50,7 +50,7 @@ def main(
         front: auto: turn SOURCE about its up axis so that its estimated front (a chair's open side, an animal's head, an airplane's nose) faces the way the model's training shapes did (a shipped model's card ``front``: +X for the COSEG-trained chair models; +Z for a checkpoint).
         refine: fit the parsed handles to SOURCE's points (coverage + precision, then pruning; never worse).
         steps: the refinement's Adam steps (default 100; needs --refine).
-        revive: with --refine, the handles the parser switched off are candidates too, and come back where they fit points the others miss (+0.01 to +0.08 IoU on 5 of the 6 shipped models, -0.01 on airplanes; more handles, and 0.3-1.7 s more; docs/models.md).
+        revive: with --refine, the handles the parser switched off are candidates too, and come back where they lower the objective (held out: Chamfer-L1 lower for all six shipped models, IoU +0.01 to +0.07 for four, equal for airplanes, -0.01 for cuboid chairs; more handles; up to 1.6 s more for sphere-meshes; docs/models.md).
         views: parse this many views of SOURCE (turned by even steps about +Y, each also mirrored across x = 0; 8: the quarter turns; at most 32) and keep the one whose handles fit SOURCE's points best (the --refine objective); for models trained turned and mirrored, as the shipped sphere-mesh ones are (16: +0.01 to +0.04 IoU, docs/models.md); more than 1 imports torch.
     """
     from shapehandles.cli.ahead import ahead
