@@ -18,6 +18,7 @@ SIGKILL leaves the previous checkpoint intact. Every problem on loading is one c
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Sequence
@@ -132,6 +133,35 @@ def check_compatible(ckpt: Checkpoint, config: TrainConfig) -> None:
     if diff:
         shown = ", ".join(f"{k}={a[k]!r} (run: {b.get(k)!r})" for k in diff[:4])
         raise ShapeHandlesError(f"{ckpt.path}: checkpoint does not match this run's config: {shown}")
+
+
+def load_init(model: torch.nn.Module, config: TrainConfig) -> None:
+    """Load ``config.init``'s weights into ``model`` (``train --init``): a checkpoint, a run folder or
+    a shipped model's name; one clear line when its network is not ``config.model``. A VAE's
+    prior is refitted when the run ends (to the codes of the new data)."""
+    f = read(_init_path(config.init))
+    theirs, ours = dataclasses.asdict(f.model_config()), dataclasses.asdict(config.model)
+    diff = [k for k in ours if theirs[k] != ours[k]]
+    if diff:
+        shown = ", ".join(f"{k}={theirs[k]!r} (this run: {ours[k]!r})" for k in diff)
+        raise ShapeHandlesError(f"--init {config.init}: its network differs from this run's: {shown}; "
+                                "pass the same values (e.g. --hidden)")
+    load_weights(model, {k: v.float() if v.is_floating_point() else v for k, v in f.weights.items()}, f.path)
+    prior = getattr(model, "prior", None)
+    if prior is not None:
+        prior.fitted.zero_()
+
+
+def _init_path(init: Path) -> Path:
+    """A path as given, else the shipped model of that name, else one clear line."""
+    if init.exists():
+        return init
+    from shapehandles.pretrained import describe, shipped
+
+    models = {m.name: m for m in shipped()}
+    if str(init) in models:
+        return models[str(init)].weights
+    raise ShapeHandlesError(f"--init {init}: no such file, run folder or shipped model (shipped: {describe(shipped())})")
 
 
 def load_model_state(model: torch.nn.Module, ckpt: Checkpoint) -> None:

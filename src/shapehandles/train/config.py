@@ -112,10 +112,16 @@ class TrainConfig:
     """Turn each training shape (points and handles) by a random angle about the up axis +Y (ours; the paper has none)."""
     augment_mirror: bool = False
     """Mirror each training shape across the x = 0 plane half the time (ours; the paper has none)."""
+    init: Path | None = None
+    """Start from these weights instead of the seed's (fine-tuning, ours): a run folder, a checkpoint
+    or a shipped model's name (``shapehandles models``); its network must be this config's."""
 
     def __post_init__(self) -> None:
-        """One folder given as a plain path (``TrainConfig(data=path)``) becomes a 1-tuple."""
+        """One folder given as a plain path (``TrainConfig(data=path)``) becomes a 1-tuple; ``init``
+        given as a string (a shipped model's name) a path."""
         self.data = data_folders(self.data)
+        if self.init is not None:
+            self.init = Path(self.init)
 
     def validate(self) -> "TrainConfig":
         """Raise one clear line for a value that cannot work."""
@@ -200,6 +206,7 @@ class TrainConfig:
         out = dataclasses.asdict(self)
         out["data"] = [str(d) for d in self.data]
         out["out"] = None if self.out is None else str(self.out)
+        out["init"] = None if self.init is None else str(self.init)
         return out
 
     @classmethod
@@ -229,8 +236,9 @@ class TrainConfig:
                 if bad:
                     raise ShapeHandlesError(f"{where}: unknown config field(s) {', '.join(bad)}")
                 kw[s] = part(**sub)
-            if kw.get("out") is not None:
-                kw["out"] = Path(kw["out"])
+            for name in ("out", "init"):
+                if kw.get(name) is not None:
+                    kw[name] = Path(kw[name])
             return cls(**kw).validate()  # data: __post_init__ (one folder or null in configs written before)
         except TypeError as e:
             raise ShapeHandlesError(f"{where}: bad config ({e})") from None

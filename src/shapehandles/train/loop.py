@@ -100,6 +100,8 @@ class Trainer:
         self._last_opt: torch.optim.Optimizer | None = None  # the final checkpoint keeps its state
         if resume:
             self._load_for_resume()
+        elif config.init is not None:
+            ckpt_io.load_init(self.model, config)
 
     # --- checkpoints ------------------------------------------------------------------
 
