@@ -65,12 +65,16 @@ def test_a_shipped_model_by_name_in_fp16_loads_as_fp32(tmp_path):
         assert v.dtype == ref[k].dtype and torch.equal(v, ref[k]), k
 
 
-def test_a_vae_refits_its_prior_to_the_new_data(data, tmp_path):
+def test_a_vae_keeps_the_networks_and_fits_a_prior_of_its_own(data, tmp_path):
+    """Even one of another size: the prior is fitted to the new data's codes when the run ends."""
     ckpt = train_tiny_vae(data, tmp_path / "vae")
-    config = preset("cuboid-vae", data=data, out=tmp_path / "ft", init=ckpt, **TINY)
+    loaded = load_checkpoint(ckpt, device="cpu").model
+    config = preset("cuboid-vae", data=data, out=tmp_path / "ft", init=ckpt, **{**TINY, "prior_components": 3})
     model = build_model(config.model)
     ckpt_io.load_init(model, config)
-    assert load_checkpoint(ckpt, device="cpu").model.prior.is_fitted and not model.prior.is_fitted
+    assert loaded.prior.is_fitted and not model.prior.is_fitted and model.prior.means.shape[0] == 3
+    theirs = loaded.state_dict()
+    assert all(torch.equal(v, theirs[k]) for k, v in model.state_dict().items() if not k.startswith("prior."))
 
 
 def test_the_cli_refuses_an_unknown_init_in_one_line(data, tmp_path):

@@ -137,19 +137,18 @@ def check_compatible(ckpt: Checkpoint, config: TrainConfig) -> None:
 
 def load_init(model: torch.nn.Module, config: TrainConfig) -> None:
     """Load ``config.init``'s weights into ``model`` (``train --init``): a checkpoint, a run folder or
-    a shipped model's name; one clear line when its network is not ``config.model``. A VAE's
-    prior is refitted when the run ends (to the codes of the new data)."""
+    a shipped model's name; one clear line when its network is not ``config.model``. A VAE's prior
+    is not taken over: this run fits its own to the codes of its data when it ends."""
     f = read(_init_path(config.init))
     theirs, ours = dataclasses.asdict(f.model_config()), dataclasses.asdict(config.model)
-    diff = [k for k in ours if theirs[k] != ours[k]]
+    diff = [k for k in ours if not k.startswith("prior_") and theirs[k] != ours[k]]
     if diff:
         shown = ", ".join(f"{k}={theirs[k]!r} (this run: {ours[k]!r})" for k in diff)
         raise ShapeHandlesError(f"--init {config.init}: its network differs from this run's: {shown}; "
                                 "pass the same values (e.g. --hidden)")
-    load_weights(model, {k: v.float() if v.is_floating_point() else v for k, v in f.weights.items()}, f.path)
-    prior = getattr(model, "prior", None)
-    if prior is not None:
-        prior.fitted.zero_()
+    weights = {k: v.float() if v.is_floating_point() else v for k, v in f.weights.items() if not k.startswith("prior.")}
+    weights.update({k: v for k, v in model.state_dict().items() if k.startswith("prior.")})  # unfitted
+    load_weights(model, weights, f.path)
 
 
 def _init_path(init: Path) -> Path:
