@@ -10,11 +10,12 @@ handles ``H`` (the existence terms: only handles with existence > 0.5 count, as 
   of the distance to the nearest point of ``X``, averaged over the handles.
 
 The candidates are the existing handles and, with ``revive`` (``parse --refine --revive``), the
-ones the parser switched off, whose parameters it predicts all the same. Candidates
-whose removal lowers the objective are pruned first (smallest first), so that fewer are
-optimised; a switched-off handle therefore comes back only where it covers input points that
-the existing ones leave uncovered. Adam (``fitting.refine.adam_steps``, in the type's free variables) then minimises
-coverage plus a surrogate of precision: every few steps each handle's samples are matched to
+ones the parser switched off, whose parameters it predicts all the same. Candidates whose removal
+lowers the objective are pruned first (smallest first), so that fewer are optimised. A switched-off
+handle therefore comes back only where keeping it lowers the objective: where it covers points the
+existing ones miss, or, since precision is a mean over the handles, where it fits the surface
+better than the average handle does. Adam (``fitting.refine.adam_steps``, in the type's free
+variables) then minimises coverage plus a surrogate of precision: every few steps each handle's samples are matched to
 their nearest input points, and ``|d_h(x)|`` at those points pulls the handle's surface onto them.
 A second pruning follows. Pruned handles get existence 0, revived ones 1, both listed in the
 summary; the result is kept only if its objective is below the parse's (its existing handles'):
