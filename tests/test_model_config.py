@@ -54,7 +54,7 @@ def test_version_1_config_reads_as_the_nested_one():
     assert (c.model.num_handles, c.model.latent_dim, c.optim.batch_size, c.loss.backend) == (4, 16, 4, "fused")
     flat = json.loads(v1_meta()["config"])
     newer = ("backend", "augment_rotate", "augment_mirror", "coverage", "objective", "parsimony", "samples_per_face",
-             "vae_regulariser", "prior_components", "prior_rank", "lr_decay")  # fields added since; augmentation reads as off
+             "vae_regulariser", "prior_components", "prior_rank", "lr_decay", "init")  # fields added since; augmentation reads as off
     assert not c.augment_rotate and not c.augment_mirror and c.loss.coverage == "paper"
     assert {k: v for k, v in c.flat().items() if k not in newer} == {  # one --data folder then, a list now
         **{k: v for k, v in flat.items() if k != "fused_loss"}, "data": [flat["data"]]}
