@@ -157,10 +157,11 @@ def _init_path(init: Path) -> Path:
         return init
     from shapehandles.pretrained import describe, shipped
 
-    models = {m.name: m for m in shipped()}
-    if str(init) in models:
-        return models[str(init)].weights
-    raise ShapeHandlesError(f"--init {init}: no such file, run folder or shipped model (shipped: {describe(shipped())})")
+    models = shipped()
+    for m in models:
+        if m.name == str(init):
+            return m.weights
+    raise ShapeHandlesError(f"--init {init}: no such file, run folder or shipped model (shipped: {describe(models)})")
 
 
 def load_model_state(model: torch.nn.Module, ckpt: Checkpoint) -> None:

@@ -236,9 +236,8 @@ class TrainConfig:
                 if bad:
                     raise ShapeHandlesError(f"{where}: unknown config field(s) {', '.join(bad)}")
                 kw[s] = part(**sub)
-            for name in ("out", "init"):
-                if kw.get(name) is not None:
-                    kw[name] = Path(kw[name])
+            if kw.get("out") is not None:
+                kw["out"] = Path(kw["out"])
             return cls(**kw).validate()  # data: __post_init__ (one folder or null in configs written before)
         except TypeError as e:
             raise ShapeHandlesError(f"{where}: bad config ({e})") from None
